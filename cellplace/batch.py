@@ -26,7 +26,6 @@ from __future__ import annotations
 import os
 import sys
 import time
-import traceback
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -202,6 +201,8 @@ def outcome_from_error(path, err, seconds=0.0):
             error_file=err.file,
             error_line=err.line,
         )
+    import traceback  # only for a crashed job (not at import: check JOB imports this module)
+
     last = traceback.extract_tb(err.__traceback__)[-1:] if err.__traceback__ else []
     where = f" at {Path(last[0].filename).name}:{last[0].lineno}" if last else ""
     return Outcome(

@@ -18,7 +18,6 @@
 
 from __future__ import annotations
 
-import hashlib
 import math
 import os
 from pathlib import Path
@@ -49,6 +48,8 @@ INSTALL_HINT = "optimize --update needs ruamel.yaml; install it with: pip instal
 
 def job_hash(path):
     """The first 16 hex digits of the sha256 of the file's bytes (None when it cannot be read)."""
+    import hashlib  # not at import: ~3 ms of start-up for "check", which never hashes
+
     try:
         return hashlib.sha256(Path(path).read_bytes()).hexdigest()[:16]
     except OSError:

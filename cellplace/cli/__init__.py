@@ -51,6 +51,7 @@ command function: ``cellplace --help`` imports click alone (a test checks it).
 from __future__ import annotations
 
 import importlib
+from collections.abc import MutableMapping
 
 import click
 
@@ -98,9 +99,44 @@ def cli():
     """
 
 
-for _name in COMMANDS:
-    cli.add_command(importlib.import_module(f"{__name__}.commands.{_name}").command)
-del _name
+class _LazyCommands(MutableMapping):
+    """``cli.commands``: the registry's names at once, each command module imported on first use.
+
+    ``cellplace check JOB`` imports the check command alone (not optimize's, study's, ...);
+    ``cellplace --help`` lists them all and so imports every command module (click alone,
+    still no numpy). Commands added with ``cli.add_command`` are kept as given."""
+
+    def __init__(self, names):
+        self._names = list(names)
+        self._loaded = {}
+
+    def __getitem__(self, name):
+        if name not in self._loaded:
+            if name not in self._names:
+                raise KeyError(name)
+            self._loaded[name] = importlib.import_module(f"{__package__}.commands.{name}").command
+        return self._loaded[name]
+
+    def __setitem__(self, name, command):
+        if name not in self._names:
+            self._names.append(name)
+        self._loaded[name] = command
+
+    def __delitem__(self, name):
+        self._names.remove(name)
+        self._loaded.pop(name, None)
+
+    def __iter__(self):
+        return iter(list(self._names))
+
+    def __len__(self):
+        return len(self._names)
+
+    def __contains__(self, name):
+        return name in self._names
+
+
+cli.commands = _LazyCommands(COMMANDS)
 
 
 def main(argv=None):

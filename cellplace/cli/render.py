@@ -20,8 +20,6 @@ from pathlib import Path
 
 import click
 
-from ..fileio import to_jsonable
-
 __all__ = [
     "OBJECTIVE_TEXT",
     "Progress",
@@ -74,6 +72,8 @@ def _encode(value):
     try:
         return json.dumps(value, default=_json_default, allow_nan=False)
     except ValueError:
+        from ..fileio import to_jsonable  # the slow path only (fileio imports shutil, tempfile)
+
         cleaned = to_jsonable(value)
         if cleaned is value:
             raise

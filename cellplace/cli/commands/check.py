@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-import shutil
+from pathlib import Path
 
 import click
 
@@ -49,31 +49,49 @@ def command(job_files, frame, config, as_json, csv_file, max_rows, jobs, junit_f
             raise click.BadParameter("one CSV file per job: give one JOB (or use --json)", param_hint="'--csv'")
         run_check_batch(job_files, frame, config, as_json, jobs, junit_file, annotations, quiet)
         return
-    from ...cell import maybe_load_cell
-    from ...check import check, csv_columns, iter_csv_rows
-    from ...documents import check_document
-    from ...fileio import write_csv
-    from ...job import load_job
+    from ...check import check
+    from ...job import job_from_data
+    from ...schema import load_yaml
 
     (job_file,) = job_files
     if csv_file and _same_file(csv_file, job_file):  # it would overwrite the job with the CSV
         ctx = click.get_current_context()
         param = next(p for p in ctx.command.params if p.name == "csv_file")
         raise click.BadParameter(f"{csv_file!r} is the job file JOB; expected another file", ctx=ctx, param=param)
-    cell = maybe_load_cell(job_file)  # a job with 'stations:' (cellplace/cell.py)
-    if cell is not None:
-        _check_cell(cell, frame, config, as_json, csv_file)
+    path = Path(job_file)
+    data = load_yaml(path)  # read and parsed once, for the cell test and the job (load_job does the same)
+    if is_cell_data(data):  # a job with 'stations:' (cellplace/cell.py)
+        from ...cell import cell_from_data  # the cell model only for a cell (a classic job never imports it)
+
+        _check_cell(cell_from_data(data, file=path), frame, config, as_json, csv_file)
     with single_job_reports(job_file, junit_file, annotations, as_json) as report:
-        job = load_job(job_file)
+        job = job_from_data(data, file=path)
         result = check(job, box2world=frame, configuration=config)
         report(result)
     if csv_file:
+        from ...check import csv_columns, iter_csv_rows
+        from ...fileio import write_csv
+
         write_csv(csv_file, csv_columns(result), iter_csv_rows(result))  # block by block
     if as_json:
+        from ...documents import check_document
+
         emit_json(check_document(result, stream=True))  # poses built and written block by block
     else:
         print_check(result, max_rows=max_rows)
     click.get_current_context().exit(EXIT_OK if result.ok else EXIT_INFEASIBLE)
+
+
+def is_cell_data(data):
+    """Whether parsed job data is a cell (``stations:``): :func:`cellplace.cell.is_cell_data`, written
+    out so that a classic job never imports the cell model (a test compares the two)."""
+    return isinstance(data, dict) and "stations" in data
+
+
+def _columns():
+    import shutil  # only on a terminal (with bz2 and lzma, ~2 ms of start-up otherwise)
+
+    return shutil.get_terminal_size().columns
 
 
 def _same_file(a, b):
@@ -165,7 +183,7 @@ def print_check(result, max_rows=60):
             s.insert(9, None)
         headers.insert(9, "tool axis")
         justify.insert(9, "right")
-    narrow = render.stdout_is_terminal() and shutil.get_terminal_size().columns < 150
+    narrow = render.stdout_is_terminal() and _columns() < 150
     if narrow:  # fewer columns; the reasons follow the table
         keep = [i for i in range(len(headers)) if headers[i] not in ("|sin q5|", "1/cond", "reasons")]
         headers, justify = [headers[i] for i in keep], [justify[i] for i in keep]
