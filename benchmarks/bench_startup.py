@@ -1,18 +1,27 @@
-"""Start-up of the command line as a CI step: whole processes, best of N (issue 12, item 6).
+"""Start-up of the command line as a CI step: whole processes, median of N (issue 12, item 6).
 
-    python benchmarks/bench_startup.py [--repeat 15]
+    python benchmarks/bench_startup.py [--repeat 15] [--no-bytecode]
 
-Times ``cellplace check jobs/paper-5x6.yaml`` (and ``robots``, ``fk``, ``optimize
---no-plots``) as whole processes beside ``python -c pass`` and ``python -c "import
-numpy"``, best of ``--repeat`` runs each, and lists the heavy packages each command
-imports (scipy, matplotlib, rich). The target: ``check`` <= 80 ms. Prints figures;
-asserts nothing (the machine may be shared: best-of-N, and say how loaded it was).
+Times ``cellplace check jobs/paper-5x6.yaml`` (and ``--help``, ``robots``, ``fk``,
+``optimize --no-plots``) as whole processes beside ``python -c pass``, ``python -c
+"import numpy"`` and ``python -c "import numpy, click, yaml"`` (the three packages
+``check`` cannot do without: the floor of any cellplace command that reads a job),
+median and best of ``--repeat`` runs each, the runs of all commands interleaved (so a
+change of the machine's load hits them alike), and lists the heavy packages each command
+imports (scipy, matplotlib, rich). The target: ``check`` <= 80 ms. Prints figures and
+the ratios to ``python -c pass`` and to ``import numpy``; asserts nothing (the machine
+may be shared: the load average is printed before and after).
+
+By default with .pyc files (as after ``pip install``), in a temporary cache
+(PYTHONPYCACHEPREFIX), whatever PYTHONDONTWRITEBYTECODE says in the calling shell;
+``--no-bytecode`` times the other case, every module compiled on every run.
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -36,13 +45,23 @@ print('IMPORTED', ' '.join(heavy) or '-', file=sys.stderr)
 """
 
 
-def best_ms(argv, repeat, env):
-    best = float("inf")
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        subprocess.run(argv, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=ROOT)
-        best = min(best, time.perf_counter() - t0)
-    return 1000.0 * best
+def run_ms(argv, env):
+    t0 = time.perf_counter()
+    subprocess.run(argv, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=ROOT)
+    return 1000.0 * (time.perf_counter() - t0)
+
+
+def time_cases(cases, repeat, env):
+    """``{label: [ms, ...]}``: ``repeat`` rounds, each running every case once (interleaved)."""
+    for _label, cmd, _probe in cases:
+        run_ms(cmd, env)  # warm-up: writes the .pyc files, fills the page cache
+    times = {label: [] for label, _cmd, _probe in cases}
+    for n in range(repeat):
+        for label, cmd, _probe in cases:
+            if "optimize" in label and n >= max(3, repeat // 3):
+                continue  # the slow ones fewer times
+            times[label].append(run_ms(cmd, env))
+    return times
 
 
 def heavy_imports(args, env):
@@ -72,6 +91,7 @@ def main(argv=None):
     cases = [
         ("python -c pass", [py, "-c", "pass"], None),
         ("python -c 'import numpy'", [py, "-c", "import numpy"], None),
+        ("python -c 'import numpy, click, yaml'", [py, "-c", "import numpy, click, yaml"], None),
         ("cellplace --help", [py, "-m", "cellplace", "--help"], ["--help"]),
         ("cellplace robots", [py, "-m", "cellplace", "robots"], ["robots"]),
         (
@@ -80,6 +100,11 @@ def main(argv=None):
             ["fk", "weiss-6r", *"000000"],
         ),
         ("cellplace check jobs/paper-5x6.yaml", [py, "-m", "cellplace", "check", JOB], ["check", JOB]),
+        *(
+            [("  the same by the console script 'cellplace'", [script, "check", JOB], None)]
+            if os.path.isfile(script := os.path.join(os.path.dirname(py), "cellplace"))
+            else []
+        ),
         (
             "cellplace optimize jobs/paper-5x6.yaml --out DIR --no-plots",
             [py, "-m", "cellplace", "optimize", JOB, "--out", out, "--no-plots"],
@@ -91,21 +116,32 @@ def main(argv=None):
             ["optimize", JOB, "--out", out],
         ),
     ]
-    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
-    print(f"python {sys.version.split()[0]}, {os.cpu_count()} cores, load average {load:.1f}; best of {args.repeat}")
+    load0 = os.getloadavg() if hasattr(os, "getloadavg") else (float("nan"),) * 3
+    times = time_cases(cases, args.repeat, env)
+    load1 = os.getloadavg() if hasattr(os, "getloadavg") else (float("nan"),) * 3
+    print(
+        f"python {sys.version.split()[0]}, {os.cpu_count()} cores, load average {load0[0]:.1f} before, "
+        f"{load1[0]:.1f} after; median and best of {args.repeat} interleaved runs (optimize: fewer)"
+    )
     print(mode)
-    print(f"{'command':60s} {'best ms':>8s}  heavy imports")
-    figures = {}
-    for label, cmd, probe in cases:
-        repeat = args.repeat if "optimize" not in label else max(3, args.repeat // 5)
-        best_ms(cmd, 1, env)  # warm-up: writes the .pyc files
-        ms = best_ms(cmd, repeat, env)
-        figures[label] = ms
-        print(f"{label:60s} {ms:8.1f}  {heavy_imports(probe, env) if probe else ''}")
-    base = figures["python -c pass"]
-    chk = figures["cellplace check jobs/paper-5x6.yaml"]
+    med = {label: statistics.median(t) for label, t in times.items()}
+    base, numpy_ms = med["python -c pass"], med["python -c 'import numpy'"]
+    print(f"{'command':58s} {'median':>7s} {'best':>7s} {'/pass':>6s} {'/numpy':>7s}  heavy imports")
+    for label, _cmd, probe in cases:
+        t = times[label]
+        print(
+            f"{label:58s} {med[label]:7.1f} {min(t):7.1f} {med[label] / base:6.2f} {med[label] / numpy_ms:7.2f}"
+            f"  {heavy_imports(probe, env) if probe else ''}"
+        )
+    chk = med["cellplace check jobs/paper-5x6.yaml"]
+    floor = med["python -c 'import numpy, click, yaml'"]
     verdict = "PASS" if chk <= TARGET_MS else "MISS"
-    print(f"check: {chk:.1f} ms, {chk - base:.1f} ms above python -c pass; target <= {TARGET_MS:.0f} ms: {verdict}")
+    print(
+        f"check: {chk:.1f} ms median, {chk - base:.1f} ms above python -c pass, {chk - numpy_ms:.1f} ms above "
+        f"import numpy, {chk - floor:.1f} ms above import numpy, click, yaml; target <= {TARGET_MS:.0f} ms: {verdict}"
+    )
+    if numpy_ms > TARGET_MS:
+        print(f"(the target is below 'python -c import numpy' itself here: {numpy_ms:.1f} ms)")
     return 0
 
 
