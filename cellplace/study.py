@@ -58,6 +58,7 @@ __all__ = [
     "write_outputs",
     "load_done",
     "default_jobs",
+    "worker_init",
     "table_record",
 ]
 
@@ -487,6 +488,35 @@ def default_jobs():
         return max(1, os.cpu_count() or 1)
 
 
+#: the modules :func:`run_variant` needs, imported by each pool worker before its first variant
+WORKER_MODULES = (
+    "scipy.optimize",
+    "cellplace.certificates",
+    "cellplace.check",
+    "cellplace.documents",
+    "cellplace.job",
+    "cellplace.optimize",
+)
+
+
+def worker_init():
+    """The initialiser of a pool worker: one BLAS thread, then the modules of :func:`run_variant`.
+
+    Each worker is one process on one core: OMP / OpenBLAS / MKL threads are set to one
+    (``setdefault``: a value the caller set is kept) before numpy is imported, so that two
+    workers on two cores do not run four BLAS threads that spin against each other. The
+    imports (numpy, scipy.optimize, the core; about 0.5 s) happen once per worker here rather
+    than inside the first variant, so a variant's ``timing`` is its own work. Safe to call
+    in any process (the in-process mode of the benchmark calls it too).
+    """
+    for name in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(name, "1")
+    import importlib
+
+    for name in WORKER_MODULES:
+        importlib.import_module(name)
+
+
 def _iter_local(payloads, jobs):
     if jobs <= 1 or len(payloads) <= 1:
         for p in payloads:
@@ -496,7 +526,9 @@ def _iter_local(payloads, jobs):
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
     ctx = multiprocessing.get_context("spawn")  # a clean interpreter: no inherited state or threads
-    pool = ProcessPoolExecutor(max_workers=min(jobs, len(payloads)), mp_context=ctx)
+    # one variant per task (each is 0.1-10 s of optimisation; a task costs ~1 ms of pickling),
+    # so the two workers share the uneven variants as they finish: no chunks to wait on
+    pool = ProcessPoolExecutor(max_workers=min(jobs, len(payloads)), mp_context=ctx, initializer=worker_init)
     try:
         futures = [pool.submit(run_variant, p) for p in payloads]
         for fut in as_completed(futures):

@@ -274,3 +274,29 @@ def test_the_documented_study_file_loads(tmp_path):
     study = st.load_study(write(tmp_path / "doc.yaml", block))
     assert study.n_product == 6 and len(study.variants) == 4
     assert study.region == ("robot", "base2world.xyz.2") and study.bars == "robot"
+
+
+def test_pool_worker_init_gives_one_blas_thread_and_the_core():
+    # a pool worker is one process on one core: worker_init sets one BLAS thread before numpy
+    # loads (two workers would otherwise run a BLAS thread per core each) and preloads the core
+    import os
+    import subprocess
+    import sys
+
+    probe = (
+        "import sys\n"
+        "from cellplace.study import WORKER_MODULES, worker_init\n"
+        "assert 'numpy' not in sys.modules\n"
+        "worker_init()\n"
+        "from threadpoolctl import threadpool_info\n"
+        "blas = [i['num_threads'] for i in threadpool_info() if i['user_api'] == 'blas']\n"
+        "print(blas, all(m in sys.modules for m in WORKER_MODULES))\n"
+    )
+    env = {
+        k: v for k, v in os.environ.items() if k not in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+    }
+    out = subprocess.run([sys.executable, "-c", probe], env=env, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    blas, preloaded = out.stdout.rsplit("]", 1)
+    assert blas.strip("[ ") and set(blas.strip("[ ").split(", ")) == {"1"}
+    assert preloaded.strip() == "True"
