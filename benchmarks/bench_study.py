@@ -70,6 +70,15 @@ def study_text(n):
     )
 
 
+def autogroup():
+    """Whether Linux shares the CPU per session first (sched_autogroup): then a process pool started from
+    one terminal gets no more CPU on a busy machine than one process does."""
+    try:
+        return Path("/proc/sys/kernel/sched_autogroup_enabled").read_text().strip() == "1"
+    except OSError:
+        return False
+
+
 def run(study, out, **kwargs):
     load0 = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     t0 = time.perf_counter()
@@ -112,6 +121,11 @@ def main(argv=None):
         print(f"study: {len(study.variants)} variants of {study.n_product}; loading and validating: {load_s:.2f} s")
         load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
         print(f"machine: {os.cpu_count()} cores, load average {load:.1f} at the start, Python {sys.version.split()[0]}")
+        if autogroup():
+            print(
+                "kernel autogroup scheduling is on: the CPU is shared out per session first, so on a loaded machine "
+                "the pool's workers share the one session's slice (compare CPU/wall between the modes)"
+            )
         t0 = time.perf_counter()
         st.worker_init()  # what each pool worker does before its first variant
         print(f"worker start-up (the imports of worker_init, in this process): {time.perf_counter() - t0:.2f} s")

@@ -39,7 +39,10 @@ Adding a command (e.g. ``export``)
 
            ...
 
-2. Add its module name to :data:`COMMANDS` below (one line).
+2. Add its module name to :data:`COMMANDS` below (one line). A command module is
+   imported when its command is first looked up (``cli.commands`` is a lazy mapping), so
+   ``cellplace check JOB`` imports the check command alone; ``cellplace --help`` lists,
+   and so imports, them all.
 
 Raise :class:`~cellplace.errors.InputError` or ``click.BadParameter`` for bad input
 (never catch them: the group prints the one line); end with
