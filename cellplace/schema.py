@@ -14,7 +14,6 @@ error messages are cut to :data:`MAX_ECHO` characters.
 
 from __future__ import annotations
 
-import difflib
 import math
 import os
 import stat
@@ -323,6 +322,8 @@ class Field:
         if allowed is not None:
             for key in self.value:
                 if key not in allowed:
+                    import difflib  # only for an unknown key (not at import: ~1 ms of every start-up)
+
                     close = difflib.get_close_matches(key_text(key), [str(a) for a in allowed], n=1, cutoff=0.6)
                     hint = (
                         f"; did you mean '{close[0]}'?" if close else f"; expected one of: {', '.join(sorted(allowed))}"

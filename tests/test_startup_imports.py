@@ -81,7 +81,8 @@ def loaded_modules(names, *args):
 
 
 # what 'check JOB' (one classic job, table on stdout) needs none of: the other commands, the cell
-# model, the JSON documents, rich (no terminal), the file writers (no --csv)
+# model, the JSON documents and encoder, rich and shutil (no terminal), the file writers (no --csv),
+# difflib (no unknown key)
 NOT_FOR_CHECK = [
     "rich",
     "cellplace.cell",
@@ -92,6 +93,9 @@ NOT_FOR_CHECK = [
     "cellplace.cli.commands.sweep",
     "cellplace.optimize",
     "hashlib",
+    "json",
+    "difflib",
+    "shutil",
 ]
 
 

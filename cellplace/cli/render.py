@@ -14,7 +14,6 @@ Only click is imported at module level; rich and numpy inside the functions.
 
 from __future__ import annotations
 
-import json
 import sys
 from pathlib import Path
 
@@ -69,6 +68,8 @@ def _json_default(obj):
 
 def _encode(value):
     """Compact strict JSON of one value; NaN and inf become null (the slow path, only when needed)."""
+    import json  # here, not at import: a table on stdout needs no JSON (a cached import: ~0.1 us a call)
+
     try:
         return json.dumps(value, default=_json_default, allow_nan=False)
     except ValueError:
