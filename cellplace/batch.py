@@ -8,7 +8,9 @@
   job, so keep robot files out of the folders given to ``check``.
 * :func:`check_job` / :func:`optimize_job_file`: one job, run in a worker process;
   each returns an :class:`Outcome` (picklable, plain types) and never raises for
-  bad input: the one-line error is part of the outcome.
+  bad input: the one-line error is part of the outcome. A cell job (a file with
+  ``stations:``, :mod:`cellplace.cell`) runs as it does alone: one outcome, its
+  failing poses named per station.
 * :func:`run_batch`: the jobs on a :class:`~concurrent.futures.ProcessPoolExecutor`
   (``jobs`` workers; ``jobs=1`` runs in this process), outcomes in input order.
 * :func:`worst_code`: the exit code of a batch, the worst of its jobs (2 > 1 > 0;
@@ -43,7 +45,12 @@ __all__ = [
     "is_folder",
     "single_threaded",
     "junit_xml",
+    "load_any",
     "load_outcome",
+    "optimize_cell_file",
+    "outcome_from_cell_check",
+    "refuse_cell_options",
+    "run_cell_optimize",
     "optimize_job_file",
     "out_subfolders",
     "run_batch",
@@ -144,6 +151,9 @@ class Outcome:
     frame_line: int | None = None  # the line of 'frame:' in the job file
     document: dict | None = None  # the --json document of the job
     written: list = field(default_factory=list)
+    stations: list | None = None  # a cell: per station {name, n_poses, n_failing, feasible, summary, failing}
+    tolerance: str | None = None  # optimize: the placement tolerance held (text), if the job reports one
+    messages: list = field(default_factory=list)  # optimize --export/--update: what was refused or said
 
     @property
     def status(self):
@@ -165,7 +175,7 @@ def outcome_from_check(path, result, seconds=0.0, feasible=None, document=None):
     """The :class:`Outcome` of a :class:`~cellplace.check.CheckResult` (also for the one-job path)."""
     from .units import rad_to_deg
 
-    feasible = result.all_feasible if feasible is None else feasible
+    feasible = result.ok if feasible is None else feasible  # check: the motion too, if the job requires one
     n_failing, failing = _failing(result)
     lines = getattr(result.job.data, "lines", {}) or {}
     return Outcome(
@@ -213,14 +223,89 @@ def outcome_from_error(path, err, seconds=0.0):
     )
 
 
+def load_any(path):
+    """The :class:`~cellplace.cell.Cell` of a file with ``stations:``, else its
+    :class:`~cellplace.job.Job` (the YAML read once; raises InputError)."""
+    from .cell import cell_from_data, is_cell_data
+    from .job import job_from_data
+    from .schema import load_yaml
+
+    path = Path(path)
+    data = load_yaml(path)
+    return cell_from_data(data, file=path) if is_cell_data(data) else job_from_data(data, file=path)
+
+
+def is_cell(obj):
+    from .cell import Cell
+
+    return isinstance(obj, Cell)
+
+
+def outcome_from_cell_check(path, checked, seconds=0.0, document=None):
+    """The :class:`Outcome` of a :class:`~cellplace.cell.CellCheck`: feasible when every station
+    is verified (:func:`cellplace.check.verify`); the failing poses named ``station (k,l): ...``."""
+    cell = checked.cell
+    failing, stations, margins = [], [], []
+    n_failing = 0
+    frame_line = None
+    for i in cell.visit:
+        s, r = cell.stations[i], checked.results[i]
+        bad, items = _failing(r)
+        n_failing += bad
+        failing += [f"{s.name} {item}" for item in items]
+        stations.append(
+            {
+                "name": s.name,
+                "n_poses": int(r.n),
+                "n_failing": int(bad),
+                "feasible": bool(checked.verified[i]),
+                "summary": r.summary(),
+                "failing": items[:MAX_MESSAGE],
+            }
+        )
+        j = r.worst_margin_pose()
+        if j is not None:
+            margins.append(float(r.margin_min[j]))
+        if frame_line is None and not checked.verified[i]:  # an annotation points at this station's frame
+            frame_line = (getattr(s.job.data, "lines", {}) or {}).get("frame")
+    from .units import rad_to_deg
+
+    summary = f"{checked.n_feasible}/{checked.n} poses feasible over {len(cell.stations)} stations: " + "; ".join(
+        f"{st['name']} {'ok' if st['feasible'] else 'NOT feasible'} ({st['n_poses'] - st['n_failing']}/{st['n_poses']})"
+        for st in stations
+    )
+    if frame_line is None:
+        frame_line = (getattr(cell.data, "lines", {}) or {}).get("stations")
+    return Outcome(
+        file=str(path),
+        code=0 if checked.feasible else 1,
+        feasible=bool(checked.feasible),
+        n_poses=int(checked.n),
+        n_failing=int(n_failing),
+        failing=failing[:MAX_LISTED],
+        worst_margin_deg=float(rad_to_deg(min(margins))) if margins else None,
+        seconds=seconds,
+        summary=summary,
+        frame_line=frame_line,
+        document=document,
+        stations=stations,
+    )
+
+
 def check_job(path, frame=None, config=None, want_document=False):
-    """Check one job file -> :class:`Outcome` (never raises for bad input)."""
+    """Check one job file (or cell job) -> :class:`Outcome` (never raises for bad input)."""
     t0 = time.perf_counter()
     try:
         from .check import check
-        from .job import load_job
 
-        job = load_job(path)
+        job = load_any(path)
+        if is_cell(job):
+            from .cell import cell_check_document, check_cell, refuse_options
+
+            refuse_options(job, frame=frame, config=config)
+            checked = check_cell(job)
+            document = cell_check_document(checked) if want_document else None
+            return outcome_from_cell_check(path, checked, time.perf_counter() - t0, document=document)
         result = check(job, box2world=frame, configuration=config)
         document = None
         if want_document:
@@ -242,35 +327,79 @@ def out_subfolders(paths, out_dir):
 
 
 def load_outcome(path):
-    """``(job, None)`` or ``(None, Outcome)`` for a job file that does not load (bad input)."""
+    """``(job, None)`` or ``(None, Outcome)`` for a job file that does not load (bad input);
+    a cell job loads as its :class:`~cellplace.cell.Cell`."""
     t0 = time.perf_counter()
     try:
-        from .job import load_job
-
-        return load_job(path), None
+        return load_any(path), None
     except Exception as err:  # noqa: BLE001
         return None, outcome_from_error(path, err, time.perf_counter() - t0)
 
 
-def optimize_job_file(path, out_dir=None, config=None, solver=None, objective=None, plots=True, want_document=False):
-    """Optimise one job file (and write ``out_dir`` if given) -> :class:`Outcome`."""
+#: the search options of ``optimize`` (``--starts`` ...): fields of :class:`cellplace.job.SearchSpec`
+SEARCH_OPTIONS = ("starts", "candidates", "seed", "workers")
+
+
+def optimize_job_file(
+    path,
+    out_dir=None,
+    config=None,
+    solver=None,
+    objective=None,
+    plots=True,
+    want_document=False,
+    search=None,
+    timing=True,
+    stamp=None,
+    export_formats=(),
+    update=False,
+):
+    """Optimise one job file (and write ``out_dir`` if given) -> :class:`Outcome`.
+
+    The same steps as ``cellplace optimize JOB`` alone: ``search`` the given search options
+    (``{"starts": 8, ...}``, None or missing = the job's), ``timing=False`` (``--no-timing``)
+    leaves the seconds out of the document and report.md, ``stamp`` dates result.yaml,
+    ``export_formats`` / ``update`` as ``--export`` / ``--update`` (only after a verified
+    feasible optimum). A cell job (``stations:``) runs :func:`optimize_cell_file`.
+    """
     t0 = time.perf_counter()
     try:
+        job = load_any(path)
+        if is_cell(job):
+            return optimize_cell_file(
+                job,
+                path,
+                out_dir=out_dir,
+                config=config,
+                solver=solver,
+                objective=objective,
+                plots=plots,
+                want_document=want_document,
+                search=search,
+                timing=timing,
+                stamp=stamp,
+                export_formats=export_formats,
+                update=update,
+                t0=t0,
+            )
+        import dataclasses
+
         from . import report
         from .check import check, verify
-        from .job import load_job
         from .optimize import optimize_all_configurations, optimize_job
+        from .results import keep_outputs
 
-        job = load_job(path)
+        given = {k: v for k, v in (search or {}).items() if v is not None}
+        spec = dataclasses.replace(job.optimize.search, **given)
         results = None
         if config == "auto":
-            result, results = optimize_all_configurations(job, solver=solver, objective=objective)
+            result, results = optimize_all_configurations(job, solver=solver, objective=objective, search=spec)
         else:
-            result = optimize_job(job, configuration=config, solver=solver, objective=objective)
+            result = optimize_job(job, configuration=config, solver=solver, objective=objective, search=spec)
         s = result.configuration
         before = check(job, box2world=job.box2world, configuration=s)
         after = check(job, box2world=result.frame, configuration=s)
-        verified = verify(job, after)
+        verified = verify(job, after) and result.tolerant is not False  # a requested tolerance must hold too
         checks = None
         if results is not None:
             checks = [
@@ -280,21 +409,146 @@ def optimize_job_file(path, out_dir=None, config=None, solver=None, objective=No
         if out_dir is not None:
             Path(out_dir).mkdir(parents=True, exist_ok=True)
             written = report.write_optimize_outputs(
-                out_dir, job, result, before, after, configurations=results, checks=checks, plots=plots
+                out_dir,
+                job,
+                result,
+                before,
+                after,
+                configurations=results,
+                checks=checks,
+                timing=timing,
+                plots=plots,
+                stamp=stamp,
             )
+        kept, keep_ok = keep_outputs(job, result, verified, out_dir, export_formats, update, stamp)
+        written += kept["files"]
         document = None
         if want_document:
             from .documents import optimize_document
 
-            document = optimize_document(job, result, after, configurations=results, checks=checks)
+            document = optimize_document(job, result, after, configurations=results, checks=checks, timing=timing)
             document["feasible"] = verified
-            if out_dir is not None:
+            if out_dir is not None or update:
                 document["files"] = [str(p) for p in written]
+            if "timing" in document:
+                document["timing"] = document.pop("timing")  # the last key, as alone
         outcome = outcome_from_check(path, after, time.perf_counter() - t0, feasible=verified, document=document)
+        outcome.code = 0 if verified and keep_ok else 1
         outcome.written = [str(p) for p in written]
+        outcome.messages = list(kept["messages"])
+        outcome.tolerance = _tolerance_text(result, after)
         return outcome
     except Exception as err:  # noqa: BLE001
         return outcome_from_error(path, err, time.perf_counter() - t0)
+
+
+def _tolerance_text(result, after):
+    """``+-0.512 mm / +-0.0512 deg`` (the uniform tolerance held) and/or ``requested held`` /
+    ``requested NOT held``; None when the job reports no tolerance."""
+    from .documents import tolerance_document
+
+    doc = tolerance_document(result, after)
+    if doc is None:
+        return None
+    parts = []
+    if "held_mm" in doc:
+        parts.append(f"\u00b1{doc['held_mm']:.3f} mm / \u00b1{doc['held_deg']:.4f} deg")
+    if "requested" in doc:
+        parts.append("requested " + ("held" if doc["requested"]["held"] else "NOT held"))
+    return ", ".join(parts)
+
+
+def refuse_cell_options(cell, config=None, objective=None, search=None, export_formats=(), update=False):
+    """An InputError (one line, naming the option) for an ``optimize`` option a cell job does not take."""
+    from .cell import refuse_options
+    from .errors import InputError
+
+    refuse_options(cell, config=config)
+    if objective == "robust":
+        raise InputError(cell.file, "(option --objective)", "the robust objective is not available for cells")
+    for name in SEARCH_OPTIONS:
+        if (search or {}).get(name) is not None:
+            raise InputError(
+                cell.file,
+                f"(option --{name})",
+                f"--{name} is not for a cell job: the cell optimiser runs from the cell's start frames only "
+                "(no global stage)",
+            )
+    if export_formats:
+        raise InputError(cell.file, "(option --export)", "--export is not for a cell job yet (one station per file)")
+    if update:
+        raise InputError(cell.file, "(option --update)", "--update is not for a cell job yet (use DIR/result.yaml)")
+
+
+def optimize_cell_file(
+    cell,
+    path=None,
+    out_dir=None,
+    config=None,
+    solver=None,
+    objective=None,
+    plots=True,
+    want_document=False,
+    search=None,
+    timing=True,
+    stamp=None,
+    export_formats=(),
+    update=False,
+    progress=None,
+    t0=None,
+):
+    """Optimise a loaded cell job as ``cellplace optimize CELL`` alone does -> :class:`Outcome`.
+
+    Refuses the options a cell does not take (:func:`refuse_cell_options`, an InputError);
+    ``out_dir``: result.yaml, poses.csv, report.md and (``plots``) plan.png
+    (:func:`cellplace.cell.write_cell_files`); the document is
+    :func:`cellplace.documents.cell_optimize_record`."""
+    t0 = time.perf_counter() if t0 is None else t0
+    path = cell.file if path is None else path
+    refuse_cell_options(cell, config, objective, search, export_formats, update)
+    run = run_cell_optimize(cell, out_dir, solver, objective, plots, timing, stamp, want_document, progress)
+    outcome = outcome_from_cell_check(path, run.after, time.perf_counter() - t0, document=run.document)
+    outcome.written = [str(p) for p in run.written]
+    return outcome
+
+
+@dataclass
+class CellRun:
+    """What :func:`run_cell_optimize` gives: ``out`` the :class:`~cellplace.optimize.cell.CellResult`,
+    ``before`` / ``after`` the :class:`~cellplace.cell.CellCheck` at the start and the optimum,
+    ``written`` the files, ``document`` the ``--json`` document (or None)."""
+
+    out: object
+    before: object
+    after: object
+    written: list
+    document: dict | None
+
+
+def run_cell_optimize(
+    cell, out_dir=None, solver=None, objective=None, plots=True, timing=True, stamp=None, want_document=False,
+    progress=None,
+):  # fmt: skip
+    """The one sequence of ``optimize`` for a cell (alone and in a batch): optimise, check at the
+    start and at the optimum exactly, write ``out_dir`` (:func:`cellplace.cell.write_cell_files`),
+    build the document (:func:`cellplace.documents.cell_optimize_record`) -> :class:`CellRun`."""
+    from .cell import check_cell, optimize_cell_job, write_cell_files
+
+    out = optimize_cell_job(cell, solver=solver, objective=objective, progress=progress)
+    before = check_cell(cell)
+    after = check_cell(cell, out.base2world, out.station2world)
+    written = []
+    if out_dir is not None:
+        Path(out_dir).mkdir(parents=True, exist_ok=True)
+        written = write_cell_files(out_dir, cell, out, before, after, plots=plots, timing=timing, stamp=stamp)
+    document = None
+    if want_document:
+        from .documents import cell_optimize_record
+
+        document = cell_optimize_record(cell, out, before, after, timing=timing)
+        if out_dir is not None:
+            document["files"] = [str(p) for p in written]
+    return CellRun(out, before, after, written, document)
 
 
 #: whether this process may fork workers: numpy (and its BLAS threads) was first imported
@@ -313,7 +567,9 @@ def single_threaded():
     os.environ.setdefault("MPLBACKEND", "Agg")
 
 
-def run_batch(function, tasks, jobs=None, progress=None, preload=("cellplace.check", "cellplace.job")):
+def run_batch(
+    function, tasks, jobs=None, progress=None, preload=("cellplace.check", "cellplace.job", "cellplace.cell")
+):
     """``function(*args, **kwargs)`` for each ``(label, args, kwargs)`` of ``tasks`` -> outcomes in order.
 
     ``jobs`` workers (default :func:`default_jobs`); with one worker or one task
@@ -394,12 +650,32 @@ def worst_code(outcomes):
 def _message(o):
     if o.error:
         return o.error
+    if o.stations is not None:  # a cell: per station
+        return _cell_message(o)
     text = f"{o.n_failing}/{o.n_poses} poses infeasible"
     if o.failing:
         text += ": " + "; ".join(o.failing[:MAX_MESSAGE])
         if o.n_failing > MAX_MESSAGE:
             text += f"; and {o.n_failing - MAX_MESSAGE} more"
     return text
+
+
+def _cell_message(o):
+    """``3/55 poses infeasible; station input: 3/40 poses failing ((0,0): out of reach by ...; ...)``."""
+    parts = [f"{o.n_failing}/{o.n_poses} poses infeasible"]
+    for st in o.stations:
+        if st["feasible"]:
+            continue
+        if not st["n_failing"]:  # every pose feasible, a design key or min_margin not kept
+            parts.append(f"station {st['name']}: not verified ({st['summary']})")
+            continue
+        mine = st["failing"]
+        text = f"station {st['name']}: {st['n_failing']}/{st['n_poses']} poses failing"
+        if mine:
+            more = st["n_failing"] - min(len(mine), MAX_MESSAGE)
+            text += f" ({'; '.join(mine[:MAX_MESSAGE])}{f'; and {more} more' if more > 0 else ''})"
+        parts.append(text)
+    return "; ".join(parts)
 
 
 def junit_xml(outcomes, suite="cellplace check"):

@@ -611,3 +611,34 @@ def refuse_options(cell, **given):
             raise InputError(
                 cell.file, f"(option --{name})", f"--{name} is not for a cell job: each station has its own {name}"
             )
+
+
+# --------------------------------------------------------------------------------------
+# the files of ``optimize --out DIR`` with report.md (alone and in a batch)
+
+
+def write_cell_files(out_dir, cell, out, before, after, plots=True, timing=True, stamp=None):
+    """``result.yaml``, ``poses.csv``, ``report.md`` (:func:`cellplace.report.cell_report_markdown`)
+    and, with ``plots``, ``plan.png`` of a cell, whole or not at all. ``timing=False`` leaves the
+    seconds out of report.md; ``stamp`` (``--stamp``) dates result.yaml's header."""
+    from .fileio import staged_directory, write_csv_text
+    from .report import cell_report_markdown
+
+    out_dir = Path(out_dir)
+    with staged_directory(out_dir) as stage:
+        text = cell_yaml(cell, out.base2world, out.station2world, out_dir)
+        if stamp:
+            head, _, rest = text.partition("\n")
+            text = f"{head}\n# generated: {stamp}\n{rest}"
+        stage.path("result.yaml").write_text(text, encoding="utf-8")
+        write_csv_text(stage.path("poses.csv"), ("station", *chk.CSV_COLUMNS), cell_csv_rows(after))
+        names = []
+        if plots:
+            from . import plots as draw
+
+            draw.cell_plan(stage.path("plan.png"), before, after)
+            names = ["plan.png"]
+        stage.path("report.md").write_text(
+            cell_report_markdown(cell, out, before, after, plot_files=names, timing=timing), encoding="utf-8"
+        )
+    return stage.written

@@ -29,6 +29,9 @@ from .job import frame_dict
 from .units import MM, MM2, m_to_mm, rad_to_deg
 
 __all__ = [
+    "cell_optimize_record",
+    "cell_verdict_of",
+    "cell_verdict_text",
     "check_document",
     "configuration_summaries",
     "fk_document",
@@ -650,3 +653,56 @@ def optimize_document(job, result, after, configurations=None, checks=None, timi
     if timing:
         doc["timing"] = timing_record(result, configurations)
     return {k: v if isinstance(v, RecordBlocks) else to_jsonable(v) for k, v in doc.items()}
+
+
+# --------------------------------------------------------------------------------------
+# cells (a job with ``stations:``, cellplace/cell.py)
+
+
+def cell_verdict_of(out, after):
+    """``(verdict, starts)`` of a cell's optimisation after the exact check ``after`` (a
+    :class:`~cellplace.cell.CellCheck`): ``feasible`` only if every station is verified by the
+    exact check; else ``not_found`` (the cell optimiser has no proof of infeasibility)."""
+    starts = int(getattr(out.result, "starts", 1) or 1)
+    return ("feasible" if after.feasible else "not_found"), starts
+
+
+def cell_verdict_text(out, after):
+    """The one-line verdict of a cell's ``optimize`` (report.md, JSON ``summary``)."""
+    verdict, starts = cell_verdict_of(out, after)
+    runs = f"{starts} start{'s' if starts != 1 else ''}"
+    if verdict == "feasible":
+        return (
+            f"feasible placement found from {runs}: robot base {_frame_short(out.base2world)}, "
+            f"{after.n}/{after.n} poses feasible in {len(after.results)} stations"
+        )
+    cell = after.cell
+    bad = [
+        f"{cell.stations[i].name} {after.results[i].n - after.results[i].n_feasible}/{after.results[i].n}"
+        for i in cell.visit
+        if not after.verified[i]
+    ]
+    failing = after.n - after.n_feasible
+    return (
+        f"no feasible placement found from {runs} (not a proof that none exists); best: robot base "
+        f"{_frame_short(out.base2world)} with {failing} pose{'s' if failing != 1 else ''} failing "
+        f"(stations not verified: {', '.join(bad)})"
+    )
+
+
+def cell_optimize_record(cell, out, before, after, timing=True):
+    """The ``optimize --json`` document of a cell (alone and in a batch):
+    :func:`cellplace.cell.cell_optimize_document` plus ``verdict`` (``feasible`` /
+    ``not_found``), ``starts`` and ``summary`` (:func:`cell_verdict_text`); with ``timing``
+    the solver's ``seconds`` (as before) and ``timing: {seconds}`` as the last key, without
+    it (``--no-timing``) neither: two runs give the same document."""
+    from .cell import cell_optimize_document
+
+    doc = cell_optimize_document(cell, out, before, after)
+    verdict, starts = cell_verdict_of(out, after)
+    doc.update({"verdict": verdict, "starts": starts, "summary": cell_verdict_text(out, after)})
+    seconds = doc.pop("seconds", None)
+    if timing:
+        doc["seconds"] = seconds
+        doc["timing"] = {"seconds": seconds}
+    return doc

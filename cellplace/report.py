@@ -4,6 +4,8 @@
   frame and the result's configuration), ``poses.csv``, ``report.md`` and the PNG
   plots of :mod:`cellplace.plots`.
 * :func:`write_sweep_outputs`: ``sweep.csv`` and the two PNGs of the paper's Fig. 3.
+* :func:`cell_report_markdown`: ``report.md`` of a cell job (``stations:``), written with its
+  ``result.yaml``, ``poses.csv`` and ``plan.png`` by :func:`cellplace.cell.write_cell_files`.
 
 The JSON documents (also ``cellplace optimize --json``) are built in :mod:`cellplace.documents`.
 
@@ -33,6 +35,7 @@ __all__ = [
     "REPORT_POSES",
     "SWEEP_COLUMNS",
     "SWEEP_PLOTS",
+    "cell_report_markdown",
     "report_markdown",
     "result_job_yaml",
     "sweep_csv_rows",
@@ -401,6 +404,161 @@ def write_optimize_outputs(
         )
         stage.path("report.md").write_text(text, encoding="utf-8")
     return stage.written
+
+
+# --------------------------------------------------------------------------------------
+# optimize --out DIR of a cell
+
+
+def _xyzabc_md(frame, dx=3, da=4):
+    d = frame_dict(frame)
+    return f"xyz [{', '.join(_f(v, dx) for v in d['xyz'])}] mm, abc [{', '.join(_f(v, da) for v in d['abc'])}] deg"
+
+
+def cell_report_markdown(cell, out, before, after, plot_files=(), timing=True):
+    """The text of a cell's ``report.md`` (Markdown): the verdict (``feasible`` by the exact
+    check of every station; otherwise "not found", never "infeasible": the cell optimiser has no
+    proof), the robot base, one row per station (verdict, poses, configuration, worst margin,
+    frame in mm and deg), the solver, the failing poses with their reasons per station. The
+    solver's seconds are one ``timing`` row, left out with ``timing=False`` (``--no-timing``).
+    ``out`` a :class:`~cellplace.optimize.cell.CellResult`; ``before`` / ``after`` the
+    :class:`~cellplace.cell.CellCheck` at the start and at the optimum."""
+    from .cell import _objective
+    from .documents import cell_verdict_of, cell_verdict_text
+
+    r = out.result
+    verdict_key, starts = cell_verdict_of(out, after)
+    verdict = {
+        "feasible": "**feasible**",
+        "not_found": f"**no feasible placement found** from {starts} start{'s' if starts != 1 else ''} "
+        "(not a proof that none exists)",
+    }[verdict_key]
+    names = [cell.stations[i].name for i in cell.visit]
+    L = [f"# cellplace optimize: {cell.name} (cell)", ""]
+    L.append(
+        f"Cell `{Path(cell.file).as_posix()}`, robot `{cell.robot.name}`, {len(cell.stations)} stations "
+        f"({', '.join(names)}, in visiting order), {after.n} poses. Result: {verdict} "
+        f"({after.n_feasible}/{after.n} poses feasible under the exact check). Grid indices (k, l) count from 0."
+    )
+    L.append("")
+    L.append(f"Verdict: {cell_verdict_text(out, after)}")
+    L.append("")
+    L.append("## Robot base")
+    L.append("")
+    free = ", ".join(cell.base_variables) if cell.base_variables else "none (fixed)"
+    L.append("`base2world = Trans(x, y, z) · Rz(a) · Ry(b) · Rx(c)` in the world frame.")
+    L.append("")
+    L.append(f"- free variables: {free}")
+    L.append(f"- optimum: {_xyzabc_md(out.base2world)}")
+    L.append(f"- start: {_xyzabc_md(cell.base2world)}")
+    L.append("")
+    L.append("## Stations")
+    L.append("")
+    L.append(
+        "Each station's box frame in the world (a station `relative_to` another moves with it). "
+        "Feasible: every pose feasible by the exact check in the station's configuration, with the "
+        "cell's `min_margin` and design keys kept."
+    )
+    L.append("")
+    rows = []
+    for i in cell.visit:
+        s, res = cell.stations[i], after.results[i]
+        rows.append(
+            [
+                s.name,
+                s.relative_to or "",
+                "feasible" if after.verified[i] else "NOT feasible",
+                f"{res.n_feasible}/{res.n}",
+                f"{before.results[i].n_feasible}/{before.results[i].n}",
+                f"{res.configuration} ({CONFIG_NAMES[res.configuration]})",
+                _worst_margin_md(res),
+                _xyzabc_md(res.box2world, 1, 2),
+                ", ".join(s.job.optimize.variables) or ("with " + s.relative_to if s.relative_to else "fixed"),
+            ]
+        )
+    L.append(
+        _md_table(
+            [
+                "station",
+                "relative to",
+                "verdict",
+                "poses feasible",
+                "at the start",
+                "configuration",
+                "worst joint margin",
+                "frame",
+                "free",
+            ],
+            rows,
+        )
+    )
+    L.append("")
+    L.append("## Solver")
+    L.append("")
+    obj = _objective(r)
+    unit = f" {obj['unit']}" if obj["unit"] else ""
+    worst = [after.results[i] for i in cell.visit if after.results[i].worst_margin_pose() is not None]
+    if worst:
+        res = min(worst, key=lambda x: float(x.margin_min[x.worst_margin_pose()]))
+        name = next(cell.stations[i].name for i in cell.visit if after.results[i] is res)
+        worst_text = f"{_worst_margin_md(res)}, station {name}"
+    else:
+        worst_text = "none: no pose in reach (no joint solution, no margin)"
+    srows = [
+        ["solver", str(r.solver)],
+        ["objective", str(obj["name"])],
+        ["objective value", _value_md(obj["value"], unit)],
+        ["feasible (exact check)", "yes" if after.feasible else "no"],
+        ["iterations", str(r.nit)],
+        ["evaluations", str(r.nfev)],
+        [
+            "distance to the start",
+            f"{_f(r.distance / MM, 3)} mm (angles count {_f(cell.optimize.angle_scale / MM, 0)} mm per rad)",
+        ],
+        ["worst joint margin", worst_text],
+        ["solver message", str(r.message)],
+        ["verdict", f"{verdict_key} ({starts} start{'s' if starts != 1 else ''})"],
+    ]
+    if timing:
+        srows.append(["timing", f"{r.seconds:.3f} s"])
+    L.append(_md_table(["", ""], srows))
+    L.append("")
+    failing = []
+    for i in cell.visit:
+        s, res = cell.stations[i], after.results[i]
+        design = chk.design_reasons(res.job, res)
+        for j in range(res.n):
+            why = [x for x in res.reasons[j] if not x.startswith(("singular", "near singular"))]
+            why += [x for x in design[j] if x not in why]
+            if not res.feasible[j] or design[j]:
+                failing.append(f"- {s.name} {res.label(j)}: {'; '.join(why) or 'infeasible'}")
+        if not after.verified[i] and res.all_feasible and not any(design):  # the cell's min_margin
+            failing.append(
+                f"- {s.name}: every pose feasible, but the worst margin is below optimize.min_margin "
+                f"({_f(cell.optimize.min_margin / DEG, 3)} deg)"
+            )
+    if failing:
+        L.append("## Poses still failing")
+        L.append("")
+        L.extend(failing)
+        L.append("")
+    if plot_files:
+        L.append("## Plots")
+        L.append("")
+        if "plan.png" in plot_files:
+            caption = "Plan view (top): robot base and stations at the start (red) and at the optimum (blue), mm"
+            L.append(f"- [{caption}](plan.png)")
+            L.append("")
+            L.append(f"![{caption}](plan.png)")
+            L.append("")
+    L.append(
+        "Every pose with its joints, v and margins is in [poses.csv](poses.csv) (a `station` column first); "
+        "`result.yaml` is the cell with the optimal base and station frames."
+    )
+    L.append("")
+    L.append(f"At the start: {before.n_feasible}/{before.n} poses feasible.")
+    L.append("")
+    return "\n".join(L)
 
 
 # --------------------------------------------------------------------------------------

@@ -33,7 +33,7 @@ def test_bundled_cell_fails_at_the_start_and_optimize_fixes_it(runner, tmp_path,
     out = tmp_path / "out"
     code, opt = _json(runner, "optimize", str(JOBS / name), "--out", str(out))
     assert code == 0 and opt["feasible"] and all(s["feasible"] for s in opt["stations"])
-    assert {p.name for p in out.iterdir()} == {"result.yaml", "poses.csv", "plan.png"}
+    assert {p.name for p in out.iterdir()} == {"result.yaml", "poses.csv", "plan.png", "report.md"}
     # the written cell passes the exact check, at the optimised frames
     code, again = _json(runner, "check", str(out / "result.yaml"))
     assert code == 0 and again["feasible"]

@@ -91,7 +91,8 @@ def _write_reports(outcomes, junit_file, annotations, as_json, suite):
 @contextlib.contextmanager
 def single_job_reports(job_file, junit_file, annotations, as_json=False, suite="cellplace check"):
     """The reports of the one-job path: ``with single_job_reports(...) as report: load ...``, then
-    ``report(check_result, feasible=None)`` (inside the block or after it) writes them.
+    ``report(check_result, feasible=None)`` (inside the block or after it) writes them; a cell's
+    :class:`~cellplace.cell.CellCheck` is reported as one job (its verdict per station).
 
     An InputError inside the block is written as the job's error (then raised on,
     for the one-line message and exit code 2).
@@ -106,7 +107,12 @@ def single_job_reports(job_file, junit_file, annotations, as_json=False, suite="
     t0 = time.perf_counter()
 
     def report(result, feasible=None):
-        outcome = outcome_from_check(job_file, result, time.perf_counter() - t0, feasible=feasible)
+        if hasattr(result, "verified"):  # a cell's CellCheck (cellplace.cell.check_cell)
+            from ..batch import outcome_from_cell_check
+
+            outcome = outcome_from_cell_check(job_file, result, time.perf_counter() - t0)
+        else:
+            outcome = outcome_from_check(job_file, result, time.perf_counter() - t0, feasible=feasible)
         _write_reports([outcome], junit_file, annotations, as_json, suite)
 
     try:
@@ -118,25 +124,35 @@ def single_job_reports(job_file, junit_file, annotations, as_json=False, suite="
         raise
 
 
-def print_summary(outcomes, verb="check"):
-    """The summary table of a batch (job, feasible, poses failing, worst margin, time) and a count line."""
+def print_summary(outcomes, verb="check", timing=True):
+    """The summary table of a batch (job, feasible, poses failing, worst margin, tolerance held when a
+    job reports one, time unless ``timing`` is false) and a count line. A cell job is one row."""
     from ..batch import worst_code
 
+    tolerance = any(o.tolerance for o in outcomes)
     rows, styles = [], []
     for o in outcomes:
         if o.code >= 2:
-            rows.append([o.file, o.status, "-", "-", f"{o.seconds:.2f}"])
+            row = [o.file, o.status, "-", "-"]
             styles.append("bold red")
-            continue
-        margin = "-" if o.worst_margin_deg is None else f"{o.worst_margin_deg + 0.0:.2f}"
-        rows.append([o.file, "yes" if o.feasible else "NO", f"{o.n_failing}/{o.n_poses}", margin, f"{o.seconds:.2f}"])
-        styles.append("green" if o.feasible else "red")
-    print_table(
-        ["job", "feasible", "poses failing", "worst margin deg", "time s"],
-        rows,
-        styles=styles,
-        justify=["left", "left", "right", "right", "right"],
-    )
+        else:
+            margin = "-" if o.worst_margin_deg is None else f"{o.worst_margin_deg + 0.0:.2f}"
+            row = [o.file, "yes" if o.feasible else "NO", f"{o.n_failing}/{o.n_poses}", margin]
+            styles.append("green" if o.feasible else "red")
+        if tolerance:
+            row.append(o.tolerance or "-")
+        if timing:
+            row.append(f"{o.seconds:.2f}")
+        rows.append(row)
+    headers = ["job", "feasible", "poses failing", "worst margin deg"]
+    justify = ["left", "left", "right", "right"]
+    if tolerance:
+        headers.append("tolerance held")
+        justify.append("left")
+    if timing:
+        headers.append("time s")
+        justify.append("right")
+    print_table(headers, rows, styles=styles, justify=justify)
     counts = {}
     for o in outcomes:
         counts[o.status] = counts.get(o.status, 0) + 1
@@ -144,7 +160,7 @@ def print_summary(outcomes, verb="check"):
     click.echo(f"{len(outcomes)} jobs ({verb}): {', '.join(parts) or 'none'}; exit code {worst_code(outcomes)}")
 
 
-def _batch_document(outcomes, key):
+def _batch_document(outcomes, key, timing=True):
     from ..batch import worst_code
 
     items = []
@@ -153,11 +169,17 @@ def _batch_document(outcomes, key):
         if o.error:
             item["error"] = o.error
         else:
+            item["cell"] = o.stations is not None
             item["poses"] = o.n_poses
             item["poses_failing"] = o.n_failing
             item["worst_margin_deg"] = o.worst_margin_deg
+            if o.tolerance:
+                item["tolerance_held"] = o.tolerance
+            if o.messages:
+                item["messages"] = list(o.messages)
             item[key] = o.document
-        item["timing"] = {"seconds": round(o.seconds, 6)}
+        if timing:
+            item["timing"] = {"seconds": round(o.seconds, 6)}
         items.append(item)
     return {
         "feasible": bool(outcomes) and all(o.code == 0 for o in outcomes),
@@ -166,7 +188,7 @@ def _batch_document(outcomes, key):
     }
 
 
-def _finish(outcomes, as_json, junit_file, annotations, verb, key):
+def _finish(outcomes, as_json, junit_file, annotations, verb, key, timing=True):
     from ..batch import worst_code
 
     if not outcomes:
@@ -174,11 +196,13 @@ def _finish(outcomes, as_json, junit_file, annotations, verb, key):
     for o in outcomes:
         if o.error:
             click.echo(f"Error: {o.error}", err=True)
+        for m in o.messages:  # --export / --update refused or said something
+            click.echo(f"{o.file}: {m}", err=True)
     _write_reports(outcomes, junit_file, annotations, as_json, f"cellplace {verb}")
     if as_json:
-        emit_json(_batch_document(outcomes, key))
+        emit_json(_batch_document(outcomes, key, timing=timing))
     else:
-        print_summary(outcomes, verb)
+        print_summary(outcomes, verb, timing=timing)
     click.get_current_context().exit(worst_code(outcomes))
 
 
@@ -213,9 +237,30 @@ def run_check_batch(arguments, frame, config, as_json, jobs, junit_file, annotat
 
 
 def run_optimize_batch(
-    arguments, out_dir, config, solver, objective, plots, as_json, jobs, junit_file, annotations, quiet
+    arguments,
+    out_dir,
+    config,
+    solver,
+    objective,
+    plots,
+    as_json,
+    jobs,
+    junit_file,
+    annotations,
+    quiet,
+    search=None,
+    timing=True,
+    stamp=None,
+    export_formats=(),
+    update=False,
 ):
-    """``cellplace optimize JOB|DIR ... [--out DIR]`` with several jobs: one subfolder of DIR per job."""
+    """``cellplace optimize JOB|DIR ... [--out DIR]`` with several jobs: one subfolder of DIR per job.
+
+    Every job (a cell job too) runs as ``optimize JOB`` alone with the same options
+    (:func:`cellplace.batch.optimize_job_file`): ``search`` the given ``--starts``,
+    ``--candidates``, ``--seed``, ``--workers``; ``timing=False`` (``--no-timing``) also drops
+    the time column and the JSON ``timing``; ``stamp``, ``export_formats`` (into each job's
+    subfolder) and ``update`` (each job file) as alone."""
     from ..batch import (
         expand_jobs,
         load_outcome,
@@ -246,6 +291,11 @@ def run_optimize_batch(
                 "objective": objective,
                 "plots": plots,
                 "want_document": as_json,
+                "search": dict(search or {}),
+                "timing": timing,
+                "stamp": stamp,
+                "export_formats": tuple(export_formats or ()),
+                "update": update,
             },
         )
         for p, d in zip(paths_good, outs_good)
@@ -258,4 +308,4 @@ def run_optimize_batch(
         for o, d in zip(outcomes, outs):
             if o.written:
                 click.echo(f"wrote {d}/ ({len(o.written)} files)")
-    _finish(outcomes, as_json, junit_file, annotations, "optimize", "optimize")
+    _finish(outcomes, as_json, junit_file, annotations, "optimize", "optimize", timing=timing)

@@ -60,10 +60,10 @@ def command(job_files, frame, config, as_json, csv_file, max_rows, jobs, junit_f
         ctx = click.get_current_context()
         param = next(p for p in ctx.command.params if p.name == "csv_file")
         raise click.BadParameter(f"{csv_file!r} is the job file JOB; expected another file", ctx=ctx, param=param)
-    cell = maybe_load_cell(job_file)  # a job with 'stations:' (cellplace/cell.py)
-    if cell is not None:
-        _check_cell(cell, frame, config, as_json, csv_file)
     with single_job_reports(job_file, junit_file, annotations, as_json) as report:
+        cell = maybe_load_cell(job_file)  # a job with 'stations:' (cellplace/cell.py)
+        if cell is not None:
+            _check_cell(cell, frame, config, as_json, csv_file, report)
         job = load_job(job_file)
         result = check(job, box2world=frame, configuration=config)
         report(result)
@@ -85,14 +85,17 @@ def _same_file(a, b):
         return False
 
 
-def _check_cell(cell, frame, config, as_json, csv_file):
-    """``check`` of a cell job: per station feasible, poses, worst margin; the base pose."""
+def _check_cell(cell, frame, config, as_json, csv_file, report=None):
+    """``check`` of a cell job: per station feasible, poses, worst margin; the base pose.
+    ``report`` writes ``--junit`` / ``--annotations`` (:func:`..multi.single_job_reports`)."""
     from ...cell import base_line, cell_check_document, cell_csv_rows, check_cell, refuse_options, station_line
     from ...check import CSV_COLUMNS
     from ...fileio import write_csv
 
     refuse_options(cell, frame=frame, config=config)
     checked = check_cell(cell)
+    if report is not None:
+        report(checked)
     if csv_file:
         write_csv(csv_file, ("station", *CSV_COLUMNS), cell_csv_rows(checked))
     if as_json:

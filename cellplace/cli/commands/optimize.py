@@ -143,12 +143,13 @@ def command(
         from ...results import _ruamel
 
         _ruamel()  # before the optimisation: a missing ruamel.yaml is said at once
+    given = {"starts": starts, "candidates": candidates, "seed": seed, "workers": workers}
     if is_batch(job_files):
-        if update or export_formats:
-            raise click.UsageError("--update and --export take one JOB (several jobs: run them one by one)")
         run_optimize_batch(
-            job_files, out_dir, config, solver, objective, plots, as_json, jobs, junit_file, annotations, quiet
-        )
+            job_files, out_dir, config, solver, objective, plots, as_json, jobs, junit_file, annotations, quiet,
+            search=given, timing=not no_timing, stamp=_stamp_text() if stamp else None,
+            export_formats=export_formats, update=update,
+        )  # fmt: skip
         return
     (job_file,) = job_files
     from ... import report
@@ -158,13 +159,15 @@ def command(
     from ...job import load_job
     from ...optimize import optimize_all_configurations, optimize_job
 
-    cell = maybe_load_cell(job_file)  # a job with 'stations:' (cellplace/cell.py)
-    if cell is not None:
-        _optimize_cell(cell, out_dir, config, solver, objective, as_json)
     with single_job_reports(job_file, junit_file, annotations, as_json, suite="cellplace optimize") as record:
+        cell = maybe_load_cell(job_file)  # a job with 'stations:' (cellplace/cell.py)
+        if cell is not None:
+            _optimize_cell(
+                cell, out_dir, config, solver, objective, as_json,
+                given, not no_timing, plots, _stamp_text() if stamp else None, export_formats, update, quiet, record,
+            )  # fmt: skip
         job = load_job(job_file)
         report_outcome = record
-    given = {"starts": starts, "candidates": candidates, "seed": seed, "workers": workers}
     search = dataclasses.replace(job.optimize.search, **{k: v for k, v in given.items() if v is not None})
     results = None
     with render.Progress(render.stderr_is_terminal() and not quiet) as progress:
@@ -236,36 +239,30 @@ def _stamp_text():
     return _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")
 
 
-def _optimize_cell(cell, out_dir, config, solver, objective, as_json):
+def _optimize_cell(
+    cell, out_dir, config, solver, objective, as_json, search=None, timing=True, plots=True, stamp=None,
+    export_formats=(), update=False, quiet=False, report=None,
+):  # fmt: skip
     """``optimize`` of a cell job: one problem over every station's poses, the base and the
-    stations' frames free as the job says; the exact check per station decides."""
-    from ...cell import (
-        base_line,
-        cell_optimize_document,
-        check_cell,
-        optimize_cell_job,
-        refuse_options,
-        station_line,
-        write_cell_outputs,
-    )
+    stations' frames free as the job says; the exact check per station decides. The sequence is
+    :func:`cellplace.batch.run_cell_optimize` (the same in a batch)."""
+    from ...batch import refuse_cell_options, run_cell_optimize
+    from ...cell import base_line, station_line
     from ...units import m_to_mm
 
-    refuse_options(cell, config=config)
-    if objective == "robust":
-        from ...errors import InputError
-
-        raise InputError(cell.file, "(option --objective)", "the robust objective is not available for cells")
-    with render.Progress(render.stderr_is_terminal()) as progress:
-        out = optimize_cell_job(cell, solver=solver, objective=objective, progress=progress.callback)
-    before = check_cell(cell)
-    after = check_cell(cell, out.base2world, out.station2world)
-    written = write_cell_outputs(make_out_dir(out_dir), cell, out, before, after) if out_dir else []
+    refuse_cell_options(cell, config, objective, search, export_formats, update)
+    if out_dir:
+        make_out_dir(out_dir)
+    with render.Progress(render.stderr_is_terminal() and not quiet) as progress:
+        run = run_cell_optimize(
+            cell, out_dir, solver, objective, plots, timing, stamp, want_document=as_json, progress=progress.callback
+        )
+    out, before, after, written = run.out, run.before, run.after, run.written
+    if report is not None:  # --junit / --annotations
+        report(after)
     r = out.result
     if as_json:
-        doc = cell_optimize_document(cell, out, before, after)
-        if out_dir:
-            doc["files"] = [str(p) for p in written]
-        emit_json(doc)
+        emit_json(run.document)
     else:
         click.echo(
             f"cell {cell.file}: robot {cell.robot.name}, {len(cell.stations)} stations, {after.n} poses, "
@@ -288,7 +285,9 @@ def _optimize_cell(cell, out_dir, config, solver, objective, as_json):
         )
         scale = m_to_mm(cell.optimize.angle_scale)
         click.echo(
-            f"solver: {r.solver}, {r.nit} iterations, {r.nfev} evaluations, {r.seconds:.3f} s ({r.message}); "
+            f"solver: {r.solver}, {r.nit} iterations, {r.nfev} evaluations"
+            + (f", {r.seconds:.3f} s" if timing else "")
+            + f" ({r.message}); "
             f"distance to the start: {m_to_mm(r.distance):.1f} mm (angles counted at {scale:g} mm/rad)"
         )
         echo_written(written)
