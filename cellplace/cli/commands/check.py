@@ -47,6 +47,11 @@ def command(job_files, frame, config, as_json, csv_file, max_rows, jobs, junit_f
     if is_batch(job_files):
         if csv_file:
             raise click.BadParameter("one CSV file per job: give one JOB (or use --json)", param_hint="'--csv'")
+        if click.get_current_context().get_parameter_source("max_rows") != click.core.ParameterSource.DEFAULT:
+            raise click.BadParameter(
+                "the pose table of one JOB; several jobs print one summary row each (use --json for the poses)",
+                param_hint="'--max-rows'",
+            )
         run_check_batch(job_files, frame, config, as_json, jobs, junit_file, annotations, quiet)
         return
     from ...cell import maybe_load_cell
