@@ -21,14 +21,18 @@ __all__ = ["__version__"]
 __version__ = "0.1.0"
 
 __all__ = [
+    "CellPlacement",
+    "CellReport",
     "CheckReport",
     "Frame",
     "InputError",
     "Placement",
     "PoseRow",
+    "StationReport",
     "__version__",
     "check_job",
     "export_job",
+    "load_cell",
     "load_job",
     "make_job",
     "optimize_job",

@@ -13,6 +13,9 @@ results are plain records (dataclasses, like scipy's ``OptimizeResult``)::
 Public names: :func:`load_job`, :func:`make_job`, :func:`check_job`,
 :func:`optimize_job`, :func:`export_job` (the hook for controller files),
 :class:`Frame`, :class:`PoseRow`, :class:`CheckReport`, :class:`Placement`;
+for cells (a job file with ``stations:``) :func:`load_cell` (``load_job`` also returns the
+cell of such a file), :class:`StationReport`, :class:`CellReport`, :class:`CellPlacement`
+(``check_job`` / ``optimize_job`` take a cell as they take a job);
 :class:`~cellplace.errors.InputError` for bad input. (The verbs end in ``_job``
 because ``cellplace.check``, ``cellplace.optimize`` and ``cellplace.export`` are
 modules.) Documentation with a worked example: ``docs/python.md``.
@@ -39,6 +42,8 @@ from .kinematics import CONFIG_NAMES
 from .units import DEG, MM
 
 __all__ = [
+    "CellPlacement",
+    "CellReport",
     "CheckReport",
     "Frame",
     "InputError",
@@ -46,6 +51,8 @@ __all__ = [
     "PoseRow",
     "check_job",
     "export_job",
+    "StationReport",
+    "load_cell",
     "load_job",
     "make_job",
     "optimize_job",
@@ -128,8 +135,27 @@ def _frame_dict(frame):
 
 
 def load_job(path):
-    """Load and validate a job YAML file -> :class:`cellplace.job.Job` (raises InputError)."""
-    return _job.load_job(path)
+    """Load and validate a job YAML file -> :class:`cellplace.job.Job` (raises InputError).
+
+    A file with ``stations:`` (a cell job, docs/job-files.md "Cells") gives its
+    :class:`cellplace.cell.Cell`, which :func:`check_job` and :func:`optimize_job` take too."""
+    from .batch import load_any
+
+    return load_any(path)
+
+
+def load_cell(path):
+    """Load and validate a cell job file (``stations:``) -> :class:`cellplace.cell.Cell` (raises
+    InputError, also for a file without ``stations:``)."""
+    from .cell import load_cell as _load_cell
+
+    return _load_cell(path)
+
+
+def _is_cell(obj):
+    from .cell import Cell
+
+    return isinstance(obj, Cell)
 
 
 def make_job(
@@ -297,8 +323,11 @@ def check_job(job, frame=None, configuration=None):
 
     ``frame`` a :class:`Frame`, ``"x y z a b c"`` (mm, deg), six numbers or ``{xyz, abc}``;
     ``configuration`` 0..7 or a name (default: the job's). The exact backward transform,
-    the same as ``cellplace check``.
+    the same as ``cellplace check``. A cell (:func:`load_cell`) gives a :class:`CellReport`
+    (each station in its own frame and configuration; ``frame`` and ``configuration`` refused).
     """
+    if _is_cell(job):
+        return check_cell(job, frame=frame, configuration=configuration)
     box2world = None if frame is None else Frame.of(frame).matrix_si
     return _report(_check.check(job, box2world=box2world, configuration=_configuration(configuration)))
 
@@ -414,7 +443,8 @@ def optimize_job(job, configuration=None, solver=None, objective=None, progress=
     ``"trust-constr"``, ``objective`` ``"nearest"``, ``"margin"``, ``"manipulability"``
     or ``"feasibility"`` (defaults: the job's ``optimize:`` section); ``progress`` an
     optional callback ``progress(phase, iteration, value)``. The result is verified by
-    the exact check (``Placement.feasible``), as in ``cellplace optimize``.
+    the exact check (``Placement.feasible``), as in ``cellplace optimize``. A cell
+    (:func:`load_cell`) gives a :class:`CellPlacement` (:func:`optimize_cell`).
     """
     from .optimize import OBJECTIVES, SOLVERS, optimize_all_configurations
     from .optimize import optimize_job as optimize_si
@@ -425,6 +455,8 @@ def optimize_job(job, configuration=None, solver=None, objective=None, progress=
         raise InputError(
             "<python>", "objective", f"unknown objective {objective!r}; expected one of: {', '.join(OBJECTIVES)}"
         )
+    if _is_cell(job):
+        return optimize_cell(job, configuration=configuration, solver=solver, objective=objective, progress=progress)
     if isinstance(configuration, str) and configuration.strip().lower() == "auto":
         best, results = optimize_all_configurations(job, solver=solver, objective=objective, progress=progress)
         each = [_placement(job, r, _check.check(job, r.frame, r.configuration), note=r is best) for r in results]
@@ -453,8 +485,225 @@ def export_job(placement_or_job, format, out_dir=None):
     """
     from . import export as ex
 
+    if isinstance(placement_or_job, CellPlacement) or _is_cell(placement_or_job):
+        cell = placement_or_job.source if isinstance(placement_or_job, CellPlacement) else placement_or_job
+        raise InputError(cell.file, "(export)", "export is not available for a cell job yet (one station per job file)")
     job = placement_or_job.job if isinstance(placement_or_job, Placement) else placement_or_job
     files = ex.export(job, format)
     if out_dir is not None:
         ex.write(files, out_dir)
     return files
+
+
+# --------------------------------------------------------------------------------------
+# cells (a job with ``stations:``)
+
+
+@dataclass(frozen=True)
+class StationReport:
+    """One station of a cell check (mm, deg): ``name``, ``relative_to`` (the station it moves
+    with, or None); ``feasible`` every pose feasible by the exact check with the cell's
+    ``min_margin`` and design keys kept (:func:`cellplace.check.verify`); ``frame`` the box
+    frame in the world checked, ``initial_frame`` the file's start frame; ``n_poses``,
+    ``n_feasible``, ``configuration`` and ``configuration_name``, ``worst_margin`` (deg) and
+    ``worst_margin_joint``; ``check`` the station's :class:`CheckReport` (its ``poses``)."""
+
+    name: str
+    relative_to: str | None
+    feasible: bool
+    frame: Frame
+    initial_frame: Frame
+    n_poses: int
+    n_feasible: int
+    configuration: int
+    configuration_name: str
+    worst_margin: float | None
+    worst_margin_joint: int | None
+    check: CheckReport = field(repr=False)
+
+    @property
+    def poses(self):
+        return self.check.poses
+
+    def failing(self):
+        """The :class:`PoseRow` of every infeasible pose of the station."""
+        return self.check.failing()
+
+
+@dataclass(frozen=True)
+class CellReport:
+    """Every station of a cell at one robot base (:func:`check_job` of a cell, or
+    ``CellPlacement.check``): ``feasible`` every station feasible; ``n_poses``, ``n_feasible``
+    over all stations; ``base`` the robot base in the world (:class:`Frame`) and
+    ``base_variables``; ``stations`` one :class:`StationReport` per station in the visiting
+    order (``order:``); ``worst_margin`` (deg, over every station's reachable poses) and
+    ``worst_margin_station``; ``summary`` one line; ``raw`` the internal
+    :class:`cellplace.cell.CellCheck` (m, rad)."""
+
+    feasible: bool
+    n_poses: int
+    n_feasible: int
+    base: Frame
+    base_variables: tuple
+    stations: list = field(repr=False)
+    worst_margin: float | None = None
+    worst_margin_station: str | None = None
+    summary: str = ""
+    raw: object = field(default=None, repr=False, compare=False)
+
+    def station(self, name):
+        """The :class:`StationReport` of station ``name``."""
+        for st in self.stations:
+            if st.name == name:
+                return st
+        raise InputError(
+            "<python>",
+            "station",
+            f"unknown station {name!r}; expected one of: {', '.join(s.name for s in self.stations)}",
+        )
+
+
+@dataclass(frozen=True)
+class CellPlacement:
+    """The result of :func:`optimize_job` for a cell (mm, deg): ``feasible`` every station
+    feasible by the exact check at the optimum (the verdict of ``cellplace optimize``);
+    ``verdict`` ``"feasible"`` or ``"not_found"`` (never "infeasible": the cell optimiser
+    proves nothing) and ``summary`` its sentence; ``base`` / ``initial_base`` the robot base
+    (:class:`Frame`); ``stations`` the :class:`StationReport` of each station at the optimum
+    (``frame`` and ``initial_frame``); ``check`` the :class:`CellReport` at the optimum,
+    ``initial_check`` at the start; ``objective``, ``objective_value``, ``objective_unit``;
+    ``distance`` (mm, angles counted at the cell's ``angle_scale``); ``solver``, ``nit``,
+    ``nfev``, ``seconds``, ``success``, ``message``; ``source`` the cell as given; ``raw`` the
+    internal :class:`cellplace.optimize.cell.CellResult`."""
+
+    feasible: bool
+    verdict: str
+    summary: str
+    base: Frame
+    initial_base: Frame
+    stations: list = field(repr=False)
+    check: CellReport = field(repr=False)
+    initial_check: CellReport = field(repr=False)
+    objective: str = ""
+    objective_value: float | None = None
+    objective_unit: str = ""
+    distance: float = 0.0
+    solver: str = ""
+    nit: int = 0
+    nfev: int = 0
+    seconds: float = 0.0
+    success: bool = False
+    message: str = ""
+    source: object = field(default=None, repr=False, compare=False)
+    raw: object = field(default=None, repr=False, compare=False)
+
+    def station(self, name):
+        """The :class:`StationReport` of station ``name`` at the optimum."""
+        return self.check.station(name)
+
+    def write(self, out_dir, plots=True):
+        """Write what ``cellplace optimize CELL --out DIR`` writes (result.yaml, poses.csv,
+        report.md, plan.png unless ``plots`` is false) into ``out_dir``; returns the paths."""
+        from .cell import write_cell_files
+
+        return write_cell_files(
+            Path(out_dir), self.source, self.raw, self.initial_check.raw, self.check.raw, plots=plots
+        )
+
+
+def _cell_report(checked):
+    cell = checked.cell
+    stations = []
+    for i in cell.visit:
+        s, res = cell.stations[i], checked.results[i]
+        rep = _report(res)
+        stations.append(
+            StationReport(
+                name=s.name,
+                relative_to=s.relative_to,
+                feasible=bool(checked.verified[i]),
+                frame=Frame.from_matrix(res.box2world),
+                initial_frame=Frame.from_matrix(s.job.box2world),
+                n_poses=int(res.n),
+                n_feasible=int(res.n_feasible),
+                configuration=int(res.configuration),
+                configuration_name=res.configuration_name,
+                worst_margin=rep.worst_margin,
+                worst_margin_joint=rep.worst_margin_joint,
+                check=rep,
+            )
+        )
+    margins = [st for st in stations if st.worst_margin is not None]
+    worst = min(margins, key=lambda st: st.worst_margin) if margins else None
+    summary = f"{checked.n_feasible}/{checked.n} poses feasible over {len(stations)} stations: " + "; ".join(
+        f"{st.name} {'ok' if st.feasible else 'NOT feasible'} ({st.n_feasible}/{st.n_poses})" for st in stations
+    )
+    return CellReport(
+        feasible=bool(checked.feasible),
+        n_poses=int(checked.n),
+        n_feasible=int(checked.n_feasible),
+        base=Frame.from_matrix(checked.base2world),
+        base_variables=tuple(cell.base_variables),
+        stations=stations,
+        worst_margin=None if worst is None else worst.worst_margin,
+        worst_margin_station=None if worst is None else worst.name,
+        summary=summary,
+        raw=checked,
+    )
+
+
+def check_cell(cell, frame=None, configuration=None):
+    """Check every station of ``cell`` at its start frames and base -> :class:`CellReport`
+    (also :func:`check_job` of a cell). Each station has its own frame and configuration in
+    the file: ``frame`` and ``configuration`` are refused (InputError)."""
+    from .cell import check_cell as _check_cell
+    from .cell import refuse_options
+
+    refuse_options(cell, frame=frame, config=configuration)
+    return _cell_report(_check_cell(cell))
+
+
+def optimize_cell(cell, configuration=None, solver=None, objective=None, progress=None):
+    """Optimise a cell (the base and the stations free as its file says) -> :class:`CellPlacement`
+    (also :func:`optimize_job` of a cell); verified per station by the exact check.
+    ``solver`` and ``objective`` as for a job (``robust`` is not available for cells);
+    ``configuration`` is refused (each station has its own)."""
+    from .batch import refuse_cell_options, run_cell_optimize
+    from .cell import CELL_OBJECTIVES, _objective
+    from .documents import cell_verdict_of, cell_verdict_text
+    from .optimize import SOLVERS
+
+    if solver is not None and solver not in SOLVERS:
+        raise InputError("<python>", "solver", f"unknown solver {solver!r}; expected one of: {', '.join(SOLVERS)}")
+    if objective is not None and objective not in (*CELL_OBJECTIVES, "robust"):
+        raise InputError(
+            "<python>", "objective", f"unknown objective {objective!r}; expected one of: {', '.join(CELL_OBJECTIVES)}"
+        )
+    refuse_cell_options(cell, config=configuration, objective=objective)
+    run = run_cell_optimize(cell, solver=solver, objective=objective, progress=progress)
+    r = run.out.result
+    after, before = _cell_report(run.after), _cell_report(run.before)
+    record = _objective(r)
+    verdict, _ = cell_verdict_of(run.out, run.after)
+    return CellPlacement(
+        feasible=bool(run.after.feasible),
+        verdict=verdict,
+        summary=cell_verdict_text(run.out, run.after),
+        base=Frame.from_matrix(run.out.base2world),
+        initial_base=Frame.from_matrix(cell.base2world),
+        stations=after.stations,
+        check=after,
+        initial_check=before,
+        objective=str(record["name"]),
+        objective_value=None if record["value"] is None else float(record["value"]),
+        objective_unit=record["unit"],
+        distance=float(r.distance / MM),
+        solver=str(r.solver),
+        nit=int(r.nit),
+        nfev=int(r.nfev),
+        seconds=float(r.seconds),
+        success=bool(r.success),
+        message=str(r.message),
+        source=cell,
+        raw=run.out,
+    )

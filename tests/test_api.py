@@ -35,6 +35,13 @@ def test_the_documented_example_runs(monkeypatch):
     assert "192/192 poses feasible" in text
     assert "'plan.png'" in text and "'result.yaml'" in text
     assert "<python>: box.counts[0]: expected a whole number, got 4.5, which has a fractional part" in text
+    # the cell example
+    assert "26/55 poses feasible over 3 stations: input NOT feasible (17/40); fixture ok (3/3)" in text
+    assert "feasible placement found from 1 start: robot base xyz (" in text
+    assert re.search(r"^input: 40/40 poses, frame 350 -650 0 0 0 0, worst margin \d", text, flags=re.M)
+    assert re.search(r"^output: 12/12 poses, frame ", text, flags=re.M)
+    assert "['poses.csv', 'report.md', 'result.yaml']" in text
+    assert "mm (from (0.0, 0.0, 0.0)), " in text
 
 
 def test_root_exports_the_api_lazily():
@@ -128,3 +135,78 @@ def test_export_job_gives_the_controller_files(tmp_path):
     assert "E6POS" in dat and "BASE_DATA" in dat
     with pytest.raises(cp.InputError):  # C0 of the paper's job: no pose reachable, nothing to export
         cp.export_job(cp.load_job(JOBS / "paper-5x6.yaml"), "krl")
+
+
+# --------------------------------------------------------------------------------------
+# cells
+
+
+def test_load_job_gives_the_cell_of_a_stations_file():
+    from cellplace.cell import Cell
+
+    cell = cp.load_job(JOBS / "cell-3-stations.yaml")
+    assert isinstance(cell, Cell) and isinstance(cp.load_cell(JOBS / "cell-3-stations.yaml"), Cell)
+    assert not isinstance(cp.load_job(JOBS / "hex-19.yaml"), Cell)
+    with pytest.raises(cp.InputError, match="stations"):
+        cp.load_cell(JOBS / "hex-19.yaml")
+
+
+def test_cell_report_matches_the_internal_check():
+    from cellplace.cell import check_cell
+
+    cell = cp.load_cell(JOBS / "cell-3-stations.yaml")
+    report, raw = cp.check_job(cell), check_cell(cell)
+    assert not report.feasible and report.n_poses == raw.n == 55 and report.n_feasible == raw.n_feasible
+    assert [s.name for s in report.stations] == ["input", "fixture", "output"]  # the visiting order
+    assert [s.feasible for s in report.stations] == [raw.verified[i] for i in cell.visit]
+    output = report.station("output")
+    assert output.relative_to == "fixture" and output.frame == output.initial_frame
+    np.testing.assert_allclose(output.frame.matrix_si, raw.results[cell.index("output")].box2world, atol=1e-9)
+    for st in report.stations:
+        res = raw.results[cell.index(st.name)]
+        assert st.n_feasible == res.n_feasible and len(st.poses) == res.n
+        assert len(st.failing()) == res.n - res.n_feasible
+        np.testing.assert_allclose(
+            [p.v for p in st.poses], res.v * 1000, atol=1e-9
+        )  # mm, pose for pose as the internal check
+    worst = min(st.worst_margin for st in report.stations if st.worst_margin is not None)
+    assert report.worst_margin == worst and report.station(report.worst_margin_station).worst_margin == worst
+    with pytest.raises(cp.InputError, match="unknown station 'nope'"):
+        report.station("nope")
+
+
+def test_cell_placement_is_the_cli_result(runner):
+    import json
+
+    from cellplace.cli import cli
+
+    cell = cp.load_cell(JOBS / "cell-3-stations.yaml")
+    p = cp.optimize_job(cell)
+    res = runner.invoke(cli, ["optimize", str(JOBS / "cell-3-stations.yaml"), "--json", "--no-timing"])
+    doc = json.loads(res.stdout)
+    assert res.exit_code == 0 and p.feasible == doc["feasible"] is True and p.verdict == doc["verdict"]
+    assert p.summary == doc["summary"] and p.objective == doc["objective"]["name"] == "nearest"
+    assert p.distance == pytest.approx(doc["distance_to_initial_mm"], abs=1e-9)
+    np.testing.assert_allclose(p.base.xyz, doc["base"]["frame"]["xyz"], atol=1e-6)
+    for st, d in zip(p.stations, doc["stations"]):
+        assert st.name == d["name"] and st.feasible == d["feasible"]
+        np.testing.assert_allclose(st.frame.xyz, d["frame"]["xyz"], atol=1e-6)
+        np.testing.assert_allclose(st.initial_frame.xyz, d["initial_frame"]["xyz"], atol=1e-6)
+    assert p.initial_check.n_feasible == 26 and p.check.feasible
+    assert p.base != p.initial_base  # the base is free in x, y, yaw and moves
+
+
+def test_cell_refuses_what_it_does_not_take():
+    cell = cp.load_cell(JOBS / "cell-2-stations-fixed-base.yaml")
+    with pytest.raises(cp.InputError, match="--frame is not for a cell job"):
+        cp.check_job(cell, frame="0 0 0 0 0 0")
+    with pytest.raises(cp.InputError, match="--config is not for a cell job"):
+        cp.optimize_job(cell, configuration="auto")
+    with pytest.raises(cp.InputError, match="robust objective is not available for cells"):
+        cp.optimize_job(cell, objective="robust")
+    with pytest.raises(cp.InputError, match="objective"):
+        cp.optimize_job(cell, objective="fastest")
+    with pytest.raises(cp.InputError, match="solver"):
+        cp.optimize_job(cell, solver="newton")
+    with pytest.raises(cp.InputError, match="export is not available for a cell job"):
+        cp.export_job(cell, "krl")
