@@ -232,3 +232,20 @@ def test_outcome_of_a_cell_check_counts_every_station():
     assert sum(s["n_failing"] for s in o.stations) == o.n_failing
     assert [s["feasible"] for s in o.stations] == [False, True, False]
     assert all(f.startswith(("input (", "output (")) for f in o.failing)
+
+
+def test_update_in_a_batch_rewrites_each_job_as_alone(runner, tmp_path):
+    folder, alone = tmp_path / "jobs", tmp_path / "alone"
+    folder.mkdir()
+    alone.mkdir()
+    for name in ("hex-19.yaml", "tray-7x9-kr6-edge.yaml"):
+        shutil.copy(JOBS / name, folder / name)
+        shutil.copy(JOBS / name, alone / name)
+    res = runner.invoke(cli, ["optimize", str(folder), "--update", "-j", "1", "-q"])
+    assert res.exit_code == 0, res.output
+    assert f"wrote {folder / 'hex-19.yaml'}" in res.stdout.splitlines()
+    for name in ("hex-19.yaml", "tray-7x9-kr6-edge.yaml"):
+        one = runner.invoke(cli, ["optimize", str(alone / name), "--update", "-q"])
+        assert one.exit_code == 0, one.output
+        assert (folder / name).read_bytes() == (alone / name).read_bytes() != (JOBS / name).read_bytes()
+        assert runner.invoke(cli, ["check", str(folder / name)]).exit_code == 0

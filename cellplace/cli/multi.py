@@ -304,8 +304,18 @@ def run_optimize_batch(
         ran = run_batch(optimize_job_file, tasks, jobs=workers_for(len(tasks), jobs), progress=progress)
     ran = dict(zip(good, ran))
     outcomes = [refused[i] if i in refused else ran[i] for i in range(len(paths))]
-    if out_dir and not as_json:
+    if not as_json:
+        import os
+
         for o, d in zip(outcomes, outs):
-            if o.written:
-                click.echo(f"wrote {d}/ ({len(o.written)} files)")
+            inside = [
+                w
+                for w in o.written
+                if d is not None and os.path.commonpath([os.path.abspath(w), os.path.abspath(d)]) == os.path.abspath(d)
+            ]
+            if inside:
+                click.echo(f"wrote {d}/ ({len(inside)} files)")
+            for w in o.written:
+                if w not in inside:  # --update: the job file itself
+                    click.echo(f"wrote {w}")
     _finish(outcomes, as_json, junit_file, annotations, "optimize", "optimize", timing=timing)

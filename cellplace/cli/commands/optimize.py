@@ -130,7 +130,10 @@ def command(
 
     Several JOB files or folders run on --jobs processes and print one summary
     table; with --out each job writes DIR/<its path below the jobs' common folder>/.
-    The exit code is the worst of the jobs (2 > 1 > 0).
+    Each job runs as it would alone, with the same options (--export into its
+    subfolder, --update its own file). A cell job (stations:) is one job; it takes no
+    --starts, --candidates, --seed, --workers, --export or --update. The exit code is
+    the worst of the jobs (2 > 1 > 0).
 
     --update rewrites only the frame's numbers in JOB (a one-line diff), and only when
     the job, loaded back, checks feasible in its own configuration; else exit 1 and JOB
