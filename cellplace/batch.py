@@ -187,10 +187,38 @@ def outcome_from_check(path, result, seconds=0.0, feasible=None, document=None):
         failing=failing,
         worst_margin_deg=float(rad_to_deg(result.margin_min.min())) if result.n else None,
         seconds=seconds,
-        summary=result.summary(),
+        summary=_summary(result, feasible, n_failing),
         frame_line=lines.get("frame"),
         document=document,
     )
+
+
+def _summary(result, feasible, n_failing):
+    """The check's summary line, led by the motion's when every pose is feasible but the job
+    requires one motion and the poses do not form one (the verdict's reason)."""
+    text = result.summary()
+    if not feasible and n_failing == 0 and result.motion_required and not result.continuous:
+        text = f"{result.motion_summary()}; {text}"
+    return text
+
+
+def _unverified_reasons(job, result, after):
+    """Why an optimum with every pose feasible is not verified: a requested tolerance not held,
+    a design key, or ``optimize.min_margin`` (one text each)."""
+    from .check import design_reasons
+    from .units import rad_to_deg
+
+    out = []
+    if result.tolerant is False:
+        out.append("the requested placement tolerance is NOT held")
+    design = design_reasons(job, after)
+    first = next((i for i, d in enumerate(design) if d), None)
+    if first is not None:
+        out.append(f"{after.label(first)}: {'; '.join(design[first])}")
+    worst, need = float(after.margin_min.min()), float(job.optimize.min_margin)
+    if after.n and worst < need - 1e-9:
+        out.append(f"worst margin {rad_to_deg(worst):.2f} deg below optimize.min_margin {rad_to_deg(need):.2f} deg")
+    return out
 
 
 def _cap(text, limit=400):
@@ -434,6 +462,10 @@ def optimize_job_file(
                 document["timing"] = document.pop("timing")  # the last key, as alone
         outcome = outcome_from_check(path, after, time.perf_counter() - t0, feasible=verified, document=document)
         outcome.code = 0 if verified and keep_ok else 1
+        if not verified and outcome.n_failing == 0:
+            outcome.summary = "; ".join([*_unverified_reasons(job, result, after), outcome.summary])
+        elif verified and not keep_ok:
+            outcome.summary = "; ".join([*kept["messages"], outcome.summary])
         outcome.written = [str(p) for p in written]
         outcome.messages = list(kept["messages"])
         outcome.tolerance = _tolerance_text(result, after)
@@ -652,6 +684,8 @@ def _message(o):
         return o.error
     if o.stations is not None:  # a cell: per station
         return _cell_message(o)
+    if o.code == 1 and o.n_failing == 0:  # every pose feasible: the motion, a margin, a tolerance, ...
+        return o.summary
     text = f"{o.n_failing}/{o.n_poses} poses infeasible"
     if o.failing:
         text += ": " + "; ".join(o.failing[:MAX_MESSAGE])

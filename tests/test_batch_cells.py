@@ -249,3 +249,47 @@ def test_update_in_a_batch_rewrites_each_job_as_alone(runner, tmp_path):
         assert one.exit_code == 0, one.output
         assert (folder / name).read_bytes() == (alone / name).read_bytes() != (JOBS / name).read_bytes()
         assert runner.invoke(cli, ["check", str(folder / name)]).exit_code == 0
+
+
+def test_every_bundled_job_has_the_same_verdict_alone_and_in_a_batch(runner, tmp_path):
+    """The batch's exit code per job is the job's own (the motion too, where a job requires one)."""
+    names = sorted(p.name for p in JOBS.glob("*.yaml"))
+    res = runner.invoke(cli, ["check", *(str(JOBS / n) for n in names), "--json", "-j", "1", "-q"])
+    items = {j["file"]: j for j in json.loads(res.stdout)["jobs"]}
+    assert len(items) == len(names)
+    for name in names:
+        alone = runner.invoke(cli, ["check", str(JOBS / name), "--json"])
+        assert items[str(JOBS / name)]["exit_code"] == alone.exit_code, name
+        assert items[str(JOBS / name)]["check"] == json.loads(alone.stdout), name
+
+
+def test_pool_with_cells_gives_the_same_outcomes_as_in_process(mixed):
+    from test_batch import cellplace
+
+    one = cellplace("check", str(mixed), "--jobs", "1", "--json", cwd=mixed)
+    two = cellplace("check", str(mixed), "--jobs", "2", "--json", cwd=mixed)
+    assert one.returncode == two.returncode == 1, two.stderr
+    strip = lambda d: [{k: v for k, v in j.items() if k != "timing"} for j in d["jobs"]]  # noqa: E731
+    assert strip(json.loads(one.stdout)) == strip(json.loads(two.stdout))
+    assert [j["cell"] for j in json.loads(two.stdout)["jobs"]] == [True, True, False, True]
+
+
+def test_a_required_motion_decides_in_a_batch_as_alone(runner, tmp_path):
+    """Every pose feasible, but the job requires one motion (optimize: continuity: true) and the
+    paper's unconstrained optimum wraps joint 3: exit 1 alone and in a batch, the message says why."""
+    out = tmp_path / "o"
+    assert (
+        runner.invoke(cli, ["optimize", str(JOBS / "paper-5x6.yaml"), "--out", str(out), "--no-plots"]).exit_code == 0
+    )
+    text = (out / "result.yaml").read_text(encoding="utf-8")
+    assert "\noptimize:\n" in text
+    strict = tmp_path / "strict.yaml"
+    strict.write_text(text.replace("\noptimize:\n", "\noptimize:\n  continuity: true\n"), encoding="utf-8")
+    alone = runner.invoke(cli, ["check", str(strict)])
+    assert alone.exit_code == 1 and "30/30 poses feasible" in alone.stdout
+    many = runner.invoke(cli, ["check", str(strict), str(JOBS / "hex-19.yaml"), "-j", "1", "-q", "--annotations"])
+    assert many.exit_code == 1
+    (note,) = [ln for ln in many.stdout.splitlines() if ln.startswith("::error")]
+    assert "title=cellplace%3A infeasible::" in note and "motion break" in note and "wrap of joint 3" in note
+    rows, _ = _rows(many.stdout.replace(note + "\n", ""))
+    assert rows[str(strict)][:2] == ["NO", "0/30"]
