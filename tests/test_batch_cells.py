@@ -293,3 +293,17 @@ def test_a_required_motion_decides_in_a_batch_as_alone(runner, tmp_path):
     assert "title=cellplace%3A infeasible::" in note and "motion break" in note and "wrap of joint 3" in note
     rows, _ = _rows(many.stdout.replace(note + "\n", ""))
     assert rows[str(strict)][:2] == ["NO", "0/30"]
+
+
+def test_one_cell_optimize_with_junit_writes_its_case(runner, tmp_path):
+    far = tmp_path / "far.yaml"
+    far.write_text(FAR_CELL, encoding="utf-8")
+    report = tmp_path / "o.xml"
+    res = runner.invoke(cli, ["optimize", str(far), "--junit", str(report), "-q"])
+    assert res.exit_code == 1
+    (case,) = ET.parse(report).getroot().iter("testcase")
+    assert case.find("failure").get("message").startswith("4/8 poses infeasible; station far: 4/4 poses failing")
+    ok = runner.invoke(cli, ["optimize", str(JOBS / CELL2), "--junit", str(report), "-q"])
+    assert ok.exit_code == 0
+    (case,) = ET.parse(report).getroot().iter("testcase")
+    assert case.find("failure") is None and case.find("error") is None
