@@ -47,6 +47,11 @@ def command(job_files, frame, config, as_json, csv_file, max_rows, jobs, junit_f
     if is_batch(job_files):
         if csv_file:
             raise click.BadParameter("one CSV file per job: give one JOB (or use --json)", param_hint="'--csv'")
+        if click.get_current_context().get_parameter_source("max_rows") != click.core.ParameterSource.DEFAULT:
+            raise click.BadParameter(
+                "the pose table of one JOB; several jobs print one summary row each (use --json for the poses)",
+                param_hint="'--max-rows'",
+            )
         run_check_batch(job_files, frame, config, as_json, jobs, junit_file, annotations, quiet)
         return
     from ...check import check
@@ -59,12 +64,12 @@ def command(job_files, frame, config, as_json, csv_file, max_rows, jobs, junit_f
         param = next(p for p in ctx.command.params if p.name == "csv_file")
         raise click.BadParameter(f"{csv_file!r} is the job file JOB; expected another file", ctx=ctx, param=param)
     path = Path(job_file)
-    data = load_yaml(path)  # read and parsed once, for the cell test and the job (load_job does the same)
-    if is_cell_data(data):  # a job with 'stations:' (cellplace/cell.py)
-        from ...cell import cell_from_data  # the cell model only for a cell (a classic job never imports it)
-
-        _check_cell(cell_from_data(data, file=path), frame, config, as_json, csv_file)
     with single_job_reports(job_file, junit_file, annotations, as_json) as report:
+        data = load_yaml(path)  # read and parsed once, for the cell test and the job (load_job does the same)
+        if is_cell_data(data):  # a job with 'stations:' (cellplace/cell.py)
+            from ...cell import cell_from_data  # the cell model only for a cell (a classic job never imports it)
+
+            _check_cell(cell_from_data(data, file=path), frame, config, as_json, csv_file, report)
         job = job_from_data(data, file=path)
         result = check(job, box2world=frame, configuration=config)
         report(result)
@@ -103,14 +108,17 @@ def _same_file(a, b):
         return False
 
 
-def _check_cell(cell, frame, config, as_json, csv_file):
-    """``check`` of a cell job: per station feasible, poses, worst margin; the base pose."""
+def _check_cell(cell, frame, config, as_json, csv_file, report=None):
+    """``check`` of a cell job: per station feasible, poses, worst margin; the base pose.
+    ``report`` writes ``--junit`` / ``--annotations`` (:func:`..multi.single_job_reports`)."""
     from ...cell import base_line, cell_check_document, cell_csv_rows, check_cell, refuse_options, station_line
     from ...check import CSV_COLUMNS
     from ...fileio import write_csv
 
     refuse_options(cell, frame=frame, config=config)
     checked = check_cell(cell)
+    if report is not None:
+        report(checked)
     if csv_file:
         write_csv(csv_file, ("station", *CSV_COLUMNS), cell_csv_rows(checked))
     if as_json:
