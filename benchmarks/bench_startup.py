@@ -28,6 +28,11 @@ import tempfile
 import time
 from pathlib import Path
 
+try:
+    import resource
+except ImportError:  # not on Windows: wall times only
+    resource = None
+
 ROOT = Path(__file__).resolve().parent.parent
 JOB = str(ROOT / "jobs" / "paper-5x6.yaml")
 TARGET_MS = 80.0
@@ -46,13 +51,20 @@ print('IMPORTED', ' '.join(heavy) or '-', file=sys.stderr)
 
 
 def run_ms(argv, env):
+    """``(wall ms, CPU ms)`` of one whole process (CPU: user + system of the child, from getrusage;
+    steadier than the wall time on a shared machine, where the wall time waits for a core)."""
+    r0 = resource.getrusage(resource.RUSAGE_CHILDREN) if resource else None
     t0 = time.perf_counter()
     subprocess.run(argv, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=ROOT)
-    return 1000.0 * (time.perf_counter() - t0)
+    wall = 1000.0 * (time.perf_counter() - t0)
+    if resource is None:
+        return wall, float("nan")
+    r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return wall, 1000.0 * (r1.ru_utime - r0.ru_utime + r1.ru_stime - r0.ru_stime)
 
 
 def time_cases(cases, repeat, env):
-    """``{label: [ms, ...]}``: ``repeat`` rounds, each running every case once (interleaved)."""
+    """``{label: [(wall ms, CPU ms), ...]}``: ``repeat`` rounds, each running every case once (interleaved)."""
     for _label, cmd, _probe in cases:
         run_ms(cmd, env)  # warm-up: writes the .pyc files, fills the page cache
     times = {label: [] for label, _cmd, _probe in cases}
@@ -124,21 +136,35 @@ def main(argv=None):
         f"{load1[0]:.1f} after; median and best of {args.repeat} interleaved runs (optimize: fewer)"
     )
     print(mode)
-    med = {label: statistics.median(t) for label, t in times.items()}
+    med = {label: statistics.median(w for w, _c in t) for label, t in times.items()}
+    cpu = {label: statistics.median(c for _w, c in t) for label, t in times.items()}
     base, numpy_ms = med["python -c pass"], med["python -c 'import numpy'"]
-    print(f"{'command':58s} {'median':>7s} {'best':>7s} {'/pass':>6s} {'/numpy':>7s}  heavy imports")
+    cpu_numpy, cpu_floor = cpu["python -c 'import numpy'"], cpu["python -c 'import numpy, click, yaml'"]
+    print(
+        f"{'command':58s} {'median':>7s} {'best':>7s} {'/pass':>6s} {'/numpy':>7s} {'CPU ms':>7s} {'/pass':>6s}"
+        f" {'/numpy':>7s}  heavy imports"
+    )
     for label, _cmd, probe in cases:
         t = times[label]
+        c = cpu[label]
         print(
-            f"{label:58s} {med[label]:7.1f} {min(t):7.1f} {med[label] / base:6.2f} {med[label] / numpy_ms:7.2f}"
-            f"  {heavy_imports(probe, env) if probe else ''}"
+            f"{label:58s} {med[label]:7.1f} {min(w for w, _c in t):7.1f} {med[label] / base:6.2f}"
+            f" {med[label] / numpy_ms:7.2f} {c:7.1f} {c / cpu['python -c pass']:6.2f}"
+            f" {c / cpu_numpy:7.2f}  {heavy_imports(probe, env) if probe else ''}"
         )
+    print("(median and best: wall ms; CPU ms: the median user + system time of the process)")
     chk = med["cellplace check jobs/paper-5x6.yaml"]
+    chk_cpu = cpu["cellplace check jobs/paper-5x6.yaml"]
     floor = med["python -c 'import numpy, click, yaml'"]
     verdict = "PASS" if chk <= TARGET_MS else "MISS"
     print(
         f"check: {chk:.1f} ms median, {chk - base:.1f} ms above python -c pass, {chk - numpy_ms:.1f} ms above "
         f"import numpy, {chk - floor:.1f} ms above import numpy, click, yaml; target <= {TARGET_MS:.0f} ms: {verdict}"
+    )
+    print(
+        f"check CPU: {chk_cpu:.1f} ms, {chk_cpu - cpu['python -c pass']:.1f} above python -c pass, "
+        f"{chk_cpu - cpu_numpy:.1f} above import numpy, "
+        f"{chk_cpu - cpu_floor:.1f} above import numpy, click, yaml"
     )
     if numpy_ms > TARGET_MS:
         print(f"(the target is below 'python -c import numpy' itself here: {numpy_ms:.1f} ms)")
