@@ -49,7 +49,19 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["WRAP_TRAVEL", "STOP_TRAVEL", "FLIP_SWING", "chart", "Event", "Continuity", "neighbour_pairs", "continuity"]
+__all__ = [
+    "WRAP_TRAVEL",
+    "STOP_TRAVEL",
+    "FLIP_SWING",
+    "SMOOTH_TRAVEL",
+    "chart",
+    "Event",
+    "Continuity",
+    "neighbour_pairs",
+    "close_pairs",
+    "continuity",
+    "motion_penalty",
+]
 
 DEG = np.pi / 180
 #: a joint moving more than this (rad) between close poses is a break ("wrap")
@@ -60,6 +72,12 @@ STOP_TRAVEL = 180 * DEG
 FLIP_SWING = 90 * DEG
 #: ... with the wrist within this angle (rad) of straight is a wrist flip
 FLIP_Q5 = 10 * DEG
+#: largest joint move (rad) the optimiser (its travel rows) and the global stage's score allow
+#: between close poses: two thirds of the check's WRAP_TRAVEL
+SMOOTH_TRAVEL = WRAP_TRAVEL * 2 / 3
+#: the wrist term's floor of ``u_a . u_b`` (sin^2 of 2 deg) and its scale (sin^2 of 10 deg)
+WRIST_FLOOR = np.sin(FLIP_Q5 / 5) ** 2
+WRIST_SCALE = np.sin(FLIP_Q5) ** 2
 
 
 def _wrapped(x):
@@ -285,3 +303,80 @@ def continuity(
             )
             events.append(Event("wrap", i, k, (int(j),), (float(travel[e, j]),), text))
     return Continuity(q=c, within=within, step_travel=step_travel, pairs=pairs, pair_travel=pair_travel, events=events)
+
+
+def close_pairs(index, operation=None):
+    """Close pose pairs ``(E, 2)`` (a < b, each once): grid neighbours (:func:`neighbour_pairs`)
+    and steps of the visiting order that stay at one position (two operations)."""
+    index = np.asarray(index, dtype=int).reshape(-1, 2)
+    n = index.shape[0]
+    op = np.zeros(n, dtype=int) if operation is None else np.asarray(operation, dtype=int).reshape(n)
+    seq = np.stack([np.arange(n - 1), np.arange(1, n)], -1) if n > 1 else np.zeros((0, 2), int)
+    same = np.all(index[seq[:, 0]] == index[seq[:, 1]], axis=1)
+    return _unique_pairs(np.concatenate([neighbour_pairs(index, op), seq[same]]), max(n, 1))
+
+
+def motion_penalty(q, theta, lower, upper, margins, close, travel=SMOOTH_TRAVEL):
+    """Continuity part of the global stage's score: ``(M,)`` (rad^2, >= 0) for the exact
+    joints ``q`` ``(M, N, 6)`` of ``M`` candidate frames (poses in the visiting order) and
+    their DH angles ``theta`` (same shape); ``margins`` ``(6,)`` rad, ``close`` ``(E, 2)``
+    pose pairs (:func:`close_pairs`). The sum of three terms, each a sum along the pose
+    (or pair) axis of one candidate (``np.sum``, so independent of BLAS threads):
+
+    * **chart** -- joints with a range of at most 2*pi: the values unwrapped along the
+      visiting order (cumulative short-way steps), shifted by the whole turn that centres
+      their span on the middle of the range (the optimiser's chart rows), ``c``;
+      ``max(|c - mid| - (H - margin), 0)^2 - max(|d| - (H - margin), 0)^2`` with ``d``
+      the per-pose wrapped distance from the middle (the per-pose score's own limit term,
+      never larger: ``|c - mid| >= |d|``). So per-pose limits plus this term is the chart
+      violation: 0 when every pose lies on one chart inside the limits (no wrap through a
+      stop along the visiting order).
+    * **travel** -- every close pair, every joint: ``max(|delta| - travel, 0)^2``, ``delta``
+      the short-way move (a wrap or a flip between neighbours moves a joint by 90 deg or more).
+    * **wrist flip** -- every close pair: ``max(WRIST_FLOOR - u_a . u_b, 0)^2 / WRIST_SCALE^2``
+      with the wrist's bend vector ``u = sin theta5 (cos theta4, sin theta4)`` (the
+      optimiser's wrist rows): positive when the bend turns by 90 deg or more across the pair
+      (a flip: q4 swings by 180 deg through the straight wrist) or the wrist is within about
+      2 deg of straight at both poses.
+
+    0 means the optimiser's continuity rows (:mod:`cellplace.optimize.continuity`) hold up
+    to their small margins: no forced wrap along the visiting order, no joint moving more
+    than ``travel`` between close poses, no wrist flip -- which the exact check
+    (:func:`continuity`, 90 deg) accepts. A start of score 0 is inside the rows' feasible set.
+    """
+    q = np.asarray(q, dtype=float)
+    m, n = q.shape[0], q.shape[1]
+    out = np.zeros(m)
+    if m == 0 or n == 0:
+        return out
+    lower = np.asarray(lower, dtype=float).reshape(6)
+    upper = np.asarray(upper, dtype=float).reshape(6)
+    mid = 0.5 * (lower + upper)
+    H = 0.5 * (upper - lower) - np.asarray(margins, dtype=float).reshape(6)
+    joints = np.flatnonzero(upper - lower <= 2 * np.pi + 1e-9)
+    parts = []
+    if joints.size:
+        ql = q[:, :, joints]
+        steps = _wrapped(np.diff(ql, axis=1))
+        c = ql[:, :1] + np.concatenate([np.zeros((m, 1, joints.size)), np.cumsum(steps, axis=1)], axis=1)
+        centre = 0.5 * (c.max(axis=1) + c.min(axis=1))  # (M, J)
+        c -= (2 * np.pi * np.round((centre - mid[joints]) / (2 * np.pi)))[:, None]
+        vc = np.maximum(np.abs(c - mid[joints]) - H[joints], 0.0)
+        d = np.remainder(ql - mid[joints] + np.pi, 2 * np.pi) - np.pi
+        vd = np.maximum(np.abs(d) - H[joints], 0.0)
+        parts.append(np.sum(np.maximum(vc * vc - vd * vd, 0.0), axis=-1))  # (M, N)
+    close = np.asarray(close, dtype=int).reshape(-1, 2)
+    if close.shape[0]:
+        a, b = close[:, 0], close[:, 1]
+        delta = np.abs(_wrapped(q[:, b] - q[:, a]))  # (M, E, 6)
+        over = np.maximum(delta - travel, 0.0)
+        pair = np.sum(over * over, axis=-1)  # (M, E)
+        theta = np.asarray(theta, dtype=float)
+        s5 = np.sin(theta[..., 4])
+        ux, uy = s5 * np.cos(theta[..., 3]), s5 * np.sin(theta[..., 3])
+        dot = ux[:, a] * ux[:, b] + uy[:, a] * uy[:, b]
+        w = np.maximum(WRIST_FLOOR - dot, 0.0) / WRIST_SCALE
+        parts.append(pair + w * w)
+    for part in parts:
+        out += np.sum(part, axis=1)
+    return out

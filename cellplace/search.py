@@ -48,6 +48,7 @@ import warnings
 
 import numpy as np
 
+from . import continuity as ct
 from . import transforms as tf
 from .ikcore import branch_signs as _branch_signs
 from .virtual import solve_branch
@@ -84,6 +85,10 @@ MIN_DISTANCE = 0.15
 TILT_RANGE = np.pi / 2
 #: poses the polish scores on (a spread subset; the starts are then re-scored on every pose)
 POLISH_POSES = 64
+#: with a motion (``close`` pairs): this many times more candidates re-scored on every pose, and
+#: a box of at most MOTION_POLISH_POSES poses polished on every pose with the motion term
+MOTION_RESCORE = 4
+MOTION_POLISH_POSES = 128
 #: compass-search polish: steps and initial step (m; angles step / angle_scale)
 POLISH_STEPS = 20
 POLISH_STEP = 0.05
@@ -115,7 +120,7 @@ def box_frames(P):
     return tf.frame_from_xyzabc(P[:, :3], P[:, 3:])
 
 
-def score_candidates(robot, configuration, flange2box, world2base, P, margins, block_poses=BLOCK_POSES):
+def score_candidates(robot, configuration, flange2box, world2base, P, margins, block_poses=BLOCK_POSES, close=None):
     """Score ``(M,)`` of candidate parameter rows ``P`` ``(M, 6)`` over ``flange2box`` ``(N, 4, 4)``.
 
     ``world2base`` (4, 4); ``margins`` (6,) rad. Score = sum over poses of
@@ -124,6 +129,12 @@ def score_candidates(robot, configuration, flange2box, world2base, P, margins, b
     blocks of at most ``block_poses`` poses; a candidate with more poses than that is
     split along its poses and its partial sums are added in pose order. Each candidate's
     score is the same whether it is scored alone or among others.
+
+    ``close`` ``(E, 2)`` (the motion's close pose pairs, :func:`cellplace.continuity.close_pairs`;
+    ``flange2box`` then all the job's poses in the visiting order): the score adds
+    :func:`cellplace.continuity.motion_penalty` of the exact joints (chart, travel and
+    wrist-flip terms), so that 0 also means one motion. A candidate's poses are then solved
+    in one block (however many: ~1 kB per pose).
     """
     P = np.asarray(P, dtype=float).reshape(-1, 6)
     S = np.asarray(flange2box, dtype=float).reshape(-1, 4, 4)
@@ -135,6 +146,8 @@ def score_candidates(robot, configuration, flange2box, world2base, P, margins, b
     w2b = np.asarray(world2base, dtype=float).reshape(4, 4)
     per_block = max(1, int(block_poses) // n)  # candidates per block
     pose_chunk = min(n, max(1, int(block_poses)))  # poses per block when one candidate is too many
+    if close is not None:
+        pose_chunk = n  # the motion term needs every pose of a candidate at once
     for i in range(0, m, per_block):
         C = w2b @ box_frames(P[i : i + per_block])  # (b, 4, 4) box2base
         for j in range(0, n, pose_chunk):
@@ -144,6 +157,11 @@ def score_candidates(robot, configuration, flange2box, world2base, P, margins, b
             viol = limit_violation(res.q, robot.lower, robot.upper, margins)
             per_pose = res.v * res.v + res.lateral * res.lateral + np.sum(viol * viol, axis=-1)
             out[i : i + per_block] += np.sum(per_pose.reshape(C.shape[0], Sj.shape[0]), axis=1)
+            if close is not None:
+                q = res.q.reshape(C.shape[0], n, 6)
+                out[i : i + per_block] += ct.motion_penalty(
+                    q, robot.theta_from_q(q), robot.lower, robot.upper, margins, close
+                )
     return out
 
 
@@ -393,6 +411,7 @@ def global_starts(
     polish_poses=POLISH_POSES,
     min_distance=MIN_DISTANCE,
     slide=False,
+    close=None,
 ):
     """Starting points for the local optimiser: ``starts`` ``(S, k)`` and their ``scores`` ``(S,)``.
 
@@ -410,6 +429,13 @@ def global_starts(
     re-scored on every pose, a start whose score got worse is put back, and starts that
     met are merged (so fewer than ``n_starts`` may return). Deterministic for a given
     ``seed``.
+
+    ``close`` ``(E, 2)``: the poses must form one motion (``optimize: continuity``; the close
+    pose pairs of :func:`cellplace.continuity.close_pairs`, ``flange2box`` in the visiting
+    order). Every score on all poses then adds the motion term (:func:`score_candidates`),
+    :data:`MOTION_RESCORE` times more candidates are re-scored on every pose (the screening
+    subset has no neighbours, so it scores per-pose feasibility only), and a box of at most
+    :data:`MOTION_POLISH_POSES` poses is polished on all of them with the motion term.
     """
     p0 = np.asarray(p0, dtype=float).reshape(6)
     var = [int(i) for i in var]
@@ -423,8 +449,13 @@ def global_starts(
         P[:, var] = X
         return P
 
-    def scorer(poses):
-        return lambda X: score_candidates(robot, configuration, poses, world2base, full(np.atleast_2d(X)), margins)
+    def scorer(poses, pairs=None):
+        return lambda X: score_candidates(
+            robot, configuration, poses, world2base, full(np.atleast_2d(X)), margins, close=pairs
+        )
+
+    motion = close is not None
+    close = None if close is None else np.asarray(close, dtype=int).reshape(-1, 2)
 
     P = candidate_design(p0, var, b, n_candidates, seed, robot, S, world2base, configuration=configuration)
     X = P[:, var]
@@ -435,16 +466,20 @@ def global_starts(
     x0 = p0[var]
     dist = np.sqrt(np.sum(weighted_delta(X, x0, var, angle_scale) ** 2, axis=1))
     coarse = scorer(sub)(X)
-    keep = np.lexsort((dist, coarse))[: max(n_starts, RESCORE_PER_START * n_starts)]
+    rescore = RESCORE_PER_START * n_starts * (MOTION_RESCORE if motion else 1)
+    keep = np.lexsort((dist, coarse))[: max(n_starts, rescore)]
     keep = np.union1d(keep, [0])  # C0 always competes on every pose
     Xk, dk = X[keep], dist[keep]
-    fine = scorer(S)(Xk)
+    fine = scorer(S, close)(Xk)
     pick = select_starts(Xk, fine, var, angle_scale, n_starts, min_distance, tiebreak=dk)
     starts, scores = Xk[pick], fine[pick]
     if polish_starts and k and (slide or np.any(scores > 0)):  # nothing to polish at score 0
-        psub = S[spread_subset(wcp_box, polish_poses)]
-        moved, _ = polish(scorer(psub), starts, scorer(psub)(starts), var, b, angle_scale, toward=x0 if slide else None)
-        moved_scores = scorer(S)(moved)
+        if motion and S.shape[0] <= MOTION_POLISH_POSES:
+            pscore = scorer(S, close)  # small box: the polish sees the motion too
+        else:
+            pscore = scorer(S[spread_subset(wcp_box, polish_poses)])
+        moved, _ = polish(pscore, starts, pscore(starts), var, b, angle_scale, toward=x0 if slide else None)
+        moved_scores = scorer(S, close)(moved)
         back = moved_scores > scores  # the subset misled the polish: keep the start as it was
         starts = np.where(back[:, None], starts, moved)
         scores = np.where(back, scores, moved_scores)

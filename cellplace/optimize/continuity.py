@@ -54,14 +54,14 @@ __all__ = [
 ]
 
 #: largest joint move (rad) the optimiser allows between close poses (the check's limit is 90 deg)
-TRAVEL = ct.WRAP_TRAVEL * 2 / 3
+TRAVEL = ct.SMOOTH_TRAVEL
 #: the chart rows keep this much (rad) from a stop (less for a joint whose values spread less):
 #: a value on a +-180 stop may be charted at its other end
 CHART_EPS = 1e-4
 #: the wrist rows' floor of ``u_a . u_b`` (sin^2 of 2 deg: the check's near-straight angle / 5)
-KAPPA = np.sin(ct.FLIP_Q5 / 5) ** 2
+KAPPA = ct.WRIST_FLOOR
 #: the wrist rows are divided by this (sin^2 of 10 deg), so that they are of order one near the floor
-WRIST_SCALE = np.sin(ct.FLIP_Q5) ** 2
+WRIST_SCALE = ct.WRIST_SCALE
 
 
 def _wrap(x):
@@ -83,11 +83,7 @@ class MotionPairs:
         index = np.asarray(index, dtype=int).reshape(-1, 2)
         n = index.shape[0]
         op = np.zeros(n, dtype=int) if operation is None else np.asarray(operation, dtype=int).reshape(n)
-        seq = np.stack([np.arange(n - 1), np.arange(1, n)], -1) if n > 1 else np.zeros((0, 2), int)
-        same = np.all(index[seq[:, 0]] == index[seq[:, 1]], axis=1)
-        nb = ct.neighbour_pairs(index, op)
-        close = ct._unique_pairs(np.concatenate([nb, seq[same]]), max(n, 1))
-        return cls(index=index, operation=op, close=close)
+        return cls(index=index, operation=op, close=ct.close_pairs(index, op))
 
 
 def _theta_map(robot):
@@ -176,3 +172,39 @@ def motion_ok(problem, q):
     r = problem.robot
     wrist = np.abs(np.sin(r.theta_from_q(q)[:, 4]))
     return ct.continuity(q, r.lower, r.upper, pairs.index, pairs.operation, None, wrist).continuous
+
+
+def relaxed(problem):
+    """The problem without the motion requirement (cached on the problem: the per-pose relaxation)."""
+    key = "_relaxed"
+    free = problem.__dict__.get(key)
+    if free is None:
+        import copy
+
+        free = copy.copy(problem)
+        free.motion = None
+        free.__dict__.pop(key, None)
+        problem.__dict__[key] = free
+    return free
+
+
+def relaxed_criterion(problem, objective, x, q_ref, solver, maxiter, rec):
+    """The criterion phase of the per-pose relaxation first (``problem`` without its motion):
+    its optimum is also the motion's when the exact check finds it one motion (the motion
+    only removes frames), and the relaxed phase runs without the continuity rows, which a
+    start with a break violates (SLSQP then often wanders far). Returns ``(PhaseResult,
+    exact)`` with ``exact`` the :func:`~.problem.exact_status` of ``problem`` at its end,
+    or ``(PhaseResult, None)`` when the relaxed end is not one motion (the phase is then
+    named ``<objective> per pose`` and the caller runs the constrained phase)."""
+    from .phases import criterion_phase
+    from .problem import exact_status
+
+    free = relaxed(problem)
+    feasible = exact_status(free, x)[0]
+    xr, qr = objective.warm_start(free, x, feasible, q_ref)
+    ph, exact = criterion_phase(free, objective, xr, qr, solver, maxiter, rec)
+    if exact[0] and motion_ok(problem, exact[3]):
+        return ph, exact
+    ph.name = f"{ph.name} per pose"
+    ph.feasible = False
+    return ph, None

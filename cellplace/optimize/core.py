@@ -10,7 +10,7 @@ from .. import transforms as tf
 from . import objectives as objs
 from . import result as rs
 from .constants import NEAR, OBJECTIVES, PARAMS, SOLVERS
-from .continuity import MotionPairs
+from .continuity import MotionPairs, relaxed_criterion
 from .fixedpoint import needs_tolerant_phase, tolerant_phase
 from .keepout import CellLimits, footprint_corners
 from .phases import Recorder, criterion_phase, feasibility_phase
@@ -100,9 +100,16 @@ def _optimize(problem, solver, objective, maxiter, progress, report_tolerance, x
         status = rs.FEASIBILITY_PHASE if phases else rs.START_FEASIBLE
     else:
         x_feas = x.copy() if feasible else None
-        x, q_ref = obj.warm_start(problem, x, feasible, q_ref)
         tolerant = needs_tolerant_phase(problem, obj)  # the salvage below knows nominal feasibility only
-        if tolerant:
+        first = None
+        if problem.motion is not None and not tolerant:  # one motion: the per-pose optimum first
+            ph, first = relaxed_criterion(problem, obj, x, q_ref, solver, maxiter, rec)
+            phases.append(ph)
+        if first is None and (problem.motion is None or tolerant):
+            x, q_ref = obj.warm_start(problem, x, feasible, q_ref)
+        if first is not None:
+            feasible2, worst2 = first[0], first[1]
+        elif tolerant:
             # tolerance, design keys or robust: the allowances' fixed-point loop (fixedpoint.py)
             tol_out = tolerant_phase(problem, obj, x, q_ref, solver, maxiter, rec)
             phases.extend(tol_out.phases)

@@ -83,6 +83,7 @@ def search_starts(problem: Problem, budget: SearchSpec):
         n_candidates=budget.candidates,
         n_starts=budget.starts,
         seed=budget.seed,
+        close=None if problem.motion is None else problem.motion.close,  # one motion: the score sees it
     )
     d = np.sqrt(np.sum(((X - problem.start()) * problem.weights) ** 2, axis=1))
     keep = d > SAME_START

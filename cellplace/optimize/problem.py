@@ -236,6 +236,9 @@ def feasible_many(problem: Problem, X, extra=0.0) -> np.ndarray:
 
     One batched backward transform of all M x N poses (no loop over candidates).
     A problem with its own check (several stations, :mod:`cellplace.optimize.cell`) decides.
+    With ``problem.motion`` (``optimize: continuity``) a candidate must also be one motion, as
+    in :func:`exact_status`: :func:`cellplace.continuity.continuity` of its exact joints (one
+    call per candidate that passed the per-pose checks, each vectorised over the poses).
     """
     if hasattr(problem, "feasible_many"):
         return problem.feasible_many(X, extra)
@@ -254,6 +257,12 @@ def feasible_many(problem: Problem, X, extra=0.0) -> np.ndarray:
         ok = ok.reshape(Xb.shape[0], -1).all(axis=1)
         if problem.cell is not None:
             ok &= _cell_ok(problem, problem.layout.frames(Xb), res)
+        if problem.motion is not None and ok.any():
+            from .continuity import motion_ok
+
+            Q = res.q.reshape(Xb.shape[0], -1, 6)
+            for c in np.flatnonzero(ok):  # candidates, not poses
+                ok[c] = motion_ok(problem, Q[c])
         out[i : i + per_block] = ok
     return out
 

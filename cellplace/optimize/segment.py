@@ -51,22 +51,30 @@ def _feasible_on(problem, X, extra, poses):
     sub = copy.copy(problem)
     sub.flange2box = problem.flange2box[poses]
     sub.slot2box = problem.slot2box[poses]
+    sub.motion = None  # a subset has no motion: per pose only (a necessary condition)
     return feasible_many(sub, X, extra)
 
 
 def _pose_ok(problem, x, extra):
-    """Per pose ``(N,)``: feasible with the margins of :func:`feasible_many` (the same test)."""
+    """Per pose ``(N,)``: feasible with the margins of :func:`feasible_many` (the same test);
+    and whether the poses are one motion (``problem.motion``; True without one)."""
     r = problem.robot
     m = problem.joint_margins(extra)
     res = problem.post(solve_branch(r, problem.flange2base(np.atleast_2d(x))[0], problem.configuration))
     ok = (res.status != kin.OUT_OF_REACH) & r.within_limits(res.q)
     ok &= (np.minimum(res.q - r.lower, r.upper - res.q) >= m).all(axis=-1)
-    return ok & design_ok(problem, res)
+    ok &= design_ok(problem, res)
+    if problem.motion is None or not ok.all():
+        return ok, True
+    from .continuity import motion_ok
+
+    return ok, motion_ok(problem, res.q)
 
 
 def nearest_on_segment(problem: Problem, a, b, extra=0.0, samples=SEGMENT_SAMPLES, include_a=True):
     """``(x, found)``: the sample of the segment ``a -> b`` nearest ``b`` that is feasible on
-    every pose (margins :meth:`Problem.joint_margins` plus ``extra``, as :func:`feasible_many`),
+    every pose (margins :meth:`Problem.joint_margins` plus ``extra``, as :func:`feasible_many`;
+    with ``problem.motion`` also one motion),
     or ``(a, False)`` if none is (``a`` itself is a sample only with ``include_a``).
 
     Screening: every sample on a spread subset of poses; then the survivors nearest ``b``
@@ -87,10 +95,12 @@ def nearest_on_segment(problem: Problem, a, b, extra=0.0, samples=SEGMENT_SAMPLE
     alive = _feasible_on(problem, X, extra, _subset(problem))
     while alive.any():
         i = int(np.argmax(alive))
-        ok = _pose_ok(problem, X[i], extra)
-        if ok.all():
+        ok, motion = _pose_ok(problem, X[i], extra)
+        if ok.all() and motion:
             return X[i], True
         alive[i] = False
+        if ok.all():  # every pose feasible, not one motion (optimize: continuity): no pose to screen on
+            continue
         rest = np.flatnonzero(alive)
         if rest.size:
             alive[rest] = _feasible_on(problem, X[rest], extra, np.flatnonzero(~ok))
