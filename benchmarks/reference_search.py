@@ -21,6 +21,13 @@ final point is confirmed once more with the eight-branch ``kinematics.solve``.
    cellplace's SLSQP / trust-constr), then the segment once more.
 
 Distances are the job's: ``sqrt(|dxyz|^2 + (angle_scale |dabc|)^2)`` over the free variables.
+
+``continuity=True`` (``optimize: continuity``): a frame is accepted only if, besides every pose,
+:func:`cellplace.continuity.continuity` of its exact joints (the job's visiting order and grid
+neighbours) finds no break -- the screening on the extreme poses stays per pose (a necessary
+condition), every check on all poses (the sampling's, the segment's, Nelder-Mead's and the
+final confirmation) also demands one motion. The search itself knows nothing of the optimiser's
+continuity rows or the global stage's score.
 """
 
 from __future__ import annotations
@@ -29,6 +36,7 @@ import time
 
 import numpy as np
 
+from cellplace import continuity as ct
 from cellplace import kinematics as kin
 from cellplace import transforms as tf
 from cellplace.certificates import PARAMS, exact_feasible, wcp_in_box
@@ -39,9 +47,10 @@ BLOCK = 100_000
 
 
 class _Context:
-    def __init__(self, job, configuration=None):
+    def __init__(self, job, configuration=None, continuity=False):
         spec = job.optimize
         self.job = job
+        self.continuity = bool(continuity)
         self.robot = job.robot
         self.s = job.configuration if configuration is None else int(configuration)
         self.var = [PARAMS.index(v) for v in spec.variables]
@@ -120,9 +129,20 @@ class _Context:
             res = solve_branch(r, F, self.s)
             ok = (res.status != kin.OUT_OF_REACH) & r.within_limits(res.q)
             ok &= (np.minimum(res.q - r.lower, r.upper - res.q) >= self.margins).all(axis=-1)
-            out[i : i + per] = ok.reshape(Xb.shape[0], n).all(axis=1)
+            ok = ok.reshape(Xb.shape[0], n).all(axis=1)
+            if self.continuity and poses is None:
+                Q = res.q.reshape(Xb.shape[0], n, 6)
+                for c in np.flatnonzero(ok):  # the candidates that passed every pose
+                    ok[c] = self.one_motion(Q[c])
+            out[i : i + per] = ok
         self.evaluations += X.shape[0]
         return out
+
+    def one_motion(self, q):
+        """Whether the joints ``q`` ``(N, 6)`` (all poses, the job's order) are one motion."""
+        r, job = self.robot, self.job
+        wrist = np.abs(np.sin(r.theta_from_q(q)[:, 4]))
+        return ct.continuity(q, r.lower, r.upper, job.index, job.operation, None, wrist).continuous
 
     def feasible_screened(self, X):
         ok = self.feasible(X, self.screen)
@@ -135,7 +155,10 @@ class _Context:
         P = self.p0.copy()
         P[self.var] = x
         C = self.world2base @ tf.frame_from_xyzabc(P[:3], P[3:])
-        return bool(exact_feasible(self.robot, self.s, (C @ self.S)[None], self.margins)[0])
+        ok = bool(exact_feasible(self.robot, self.s, (C @ self.S)[None], self.margins)[0])
+        if ok and self.continuity:
+            ok = self.one_motion(solve_branch(self.robot, C @ self.S, self.s).q)
+        return ok
 
 
 def _sample(ctx, rng, m):
@@ -207,12 +230,13 @@ def _nelder_mead(ctx, x, evaluations):
     return z if ctx.feasible(z)[0] and ctx.distance(z)[0] <= d0 else x
 
 
-def reference_search(job, samples=20_000, seed=0, refine=6, nm_evaluations=300, configuration=None):
+def reference_search(job, samples=20_000, seed=0, refine=6, nm_evaluations=300, configuration=None, continuity=False):
     """Search job's frames independently of cellplace.optimize; returns a dict:
     ``feasible``, ``x`` (free variables, or None), ``distance`` (m, the job's weighting),
-    ``found`` (feasible samples), ``evaluations`` (candidate checks), ``seconds``."""
+    ``found`` (feasible samples), ``evaluations`` (candidate checks), ``seconds``.
+    ``continuity``: accept one motion only (see the module text)."""
     t0 = time.perf_counter()
-    ctx = _Context(job, configuration)
+    ctx = _Context(job, configuration, continuity)
     out = {"feasible": False, "x": None, "distance": np.inf, "found": 0, "evaluations": 0, "seconds": 0.0}
     if ctx.region is None:
         out["seconds"] = time.perf_counter() - t0

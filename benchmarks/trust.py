@@ -11,7 +11,10 @@ Printed:
 * every proved verdict, checked by the reference and by optimize (a feasible frame
   found for a proved job would be a wrong proof: must be 0).
 
-Usage: ``python benchmarks/trust.py [--quick] [--count N] [--jobs N] [--json FILE]``.
+Usage: ``python benchmarks/trust.py [--quick] [--count N] [--jobs N] [--json FILE] [--continuity]``.
+``--continuity``: every job with ``optimize: continuity: true``, the reference accepting one
+motion only (:func:`reference_search.reference_search` ``continuity=True``); the proofs are
+per pose (a frame proved infeasible per pose is infeasible as a motion too).
 The figures depend on the seed of the family and the reference's sampling budget,
 not on the machine; the seconds do.
 """
@@ -19,6 +22,7 @@ not on the machine; the seconds do.
 from __future__ import annotations
 
 import argparse  # noqa: E402
+import dataclasses  # noqa: E402
 import json  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
@@ -42,9 +46,11 @@ TOLERANCE = 0.01
 ABS_TOLERANCE = 1e-4
 
 
-def run_one(i, seed=0, samples=20_000, prove_seconds=5.0):
+def run_one(i, seed=0, samples=20_000, prove_seconds=5.0, continuity=False):
     """All three on job ``i``: a dict of plain values (picklable, JSON-able)."""
     job = hard_jobs.make_job(i, seed)
+    if continuity:
+        job = dataclasses.replace(job, optimize=dataclasses.replace(job.optimize, continuity=True))
     t0 = time.perf_counter()
     try:
         res = optimize_job(job, objective="nearest")
@@ -52,7 +58,7 @@ def run_one(i, seed=0, samples=20_000, prove_seconds=5.0):
     except Exception as err:  # a crash is a result too
         opt = {"feasible": False, "distance": float("inf"), "x": None, "error": repr(err)}
     opt["seconds"] = time.perf_counter() - t0
-    ref = reference_search(job, samples=samples, seed=seed + 1000 * i + 1)
+    ref = reference_search(job, samples=samples, seed=seed + 1000 * i + 1, continuity=continuity)
     ref = {k: (None if v is None else (v.tolist() if isinstance(v, np.ndarray) else v)) for k, v in ref.items()}
     t0 = time.perf_counter()
     cert = prove_job(job, time_limit=prove_seconds)
@@ -153,15 +159,20 @@ def main(argv=None):
     parser.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
     parser.add_argument("--prove-seconds", type=float, default=5.0, help="proof budget per job (default 5 s)")
     parser.add_argument("--json", type=Path, help="write every row and the figures here")
+    parser.add_argument("--continuity", action="store_true", help="optimize: continuity: true in every job")
     args = parser.parse_args(argv)
     ids = args.only if args.only else list(range(20 if args.quick else args.count))
     t0 = time.perf_counter()
     if args.jobs > 1:
         with ProcessPoolExecutor(args.jobs) as pool:
             n = len(ids)
-            rows = list(pool.map(run_one, ids, [args.seed] * n, [args.samples] * n, [args.prove_seconds] * n))
+            rows = list(
+                pool.map(
+                    run_one, ids, [args.seed] * n, [args.samples] * n, [args.prove_seconds] * n, [args.continuity] * n
+                )
+            )
     else:
-        rows = [run_one(i, args.seed, args.samples, args.prove_seconds) for i in ids]
+        rows = [run_one(i, args.seed, args.samples, args.prove_seconds, args.continuity) for i in ids]
     lines, figures = summarise(rows, time.perf_counter() - t0)
     print("\n".join(lines))
     if args.json:

@@ -323,14 +323,15 @@ def motion_penalty(q, theta, lower, upper, margins, close, travel=SMOOTH_TRAVEL)
     pose pairs (:func:`close_pairs`). The sum of three terms, each a sum along the pose
     (or pair) axis of one candidate (``np.sum``, so independent of BLAS threads):
 
-    * **chart** -- joints with a range of at most 2*pi: the values unwrapped along the
+    * **chart** -- joints with a range under two turns: the values unwrapped along the
       visiting order (cumulative short-way steps), shifted by the whole turn that centres
       their span on the middle of the range (the optimiser's chart rows), ``c``;
       ``max(|c - mid| - (H - margin), 0)^2 - max(|d| - (H - margin), 0)^2`` with ``d``
       the per-pose wrapped distance from the middle (the per-pose score's own limit term,
       never larger: ``|c - mid| >= |d|``). So per-pose limits plus this term is the chart
       violation: 0 when every pose lies on one chart inside the limits (no wrap through a
-      stop along the visiting order).
+      stop along the visiting order; for a joint of more than one turn, e.g. +-185 deg,
+      no forced jump of the check's greedy chart: the centring turn is the best one).
     * **travel** -- every close pair, every joint: ``max(|delta| - travel, 0)^2``, ``delta``
       the short-way move (a wrap or a flip between neighbours moves a joint by 90 deg or more).
     * **wrist flip** -- every close pair: ``max(WRIST_FLOOR - u_a . u_b, 0)^2 / WRIST_SCALE^2``
@@ -353,7 +354,7 @@ def motion_penalty(q, theta, lower, upper, margins, close, travel=SMOOTH_TRAVEL)
     upper = np.asarray(upper, dtype=float).reshape(6)
     mid = 0.5 * (lower + upper)
     H = 0.5 * (upper - lower) - np.asarray(margins, dtype=float).reshape(6)
-    joints = np.flatnonzero(upper - lower <= 2 * np.pi + 1e-9)
+    joints = np.flatnonzero(upper - lower < 4 * np.pi)
     parts = []
     if joints.size:
         ql = q[:, :, joints]

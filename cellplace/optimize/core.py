@@ -101,10 +101,11 @@ def _optimize(problem, solver, objective, maxiter, progress, report_tolerance, x
     else:
         x_feas = x.copy() if feasible else None
         tolerant = needs_tolerant_phase(problem, obj)  # the salvage below knows nominal feasibility only
-        first = None
+        first, x_free = None, None
         if problem.motion is not None and not tolerant:  # one motion: the per-pose optimum first
             ph, first = relaxed_criterion(problem, obj, x, q_ref, solver, maxiter, rec)
             phases.append(ph)
+            x_free = ph.x  # not one motion when first is None: the salvage below also looks towards it
         if first is None and (problem.motion is None or tolerant):
             x, q_ref = obj.warm_start(problem, x, feasible, q_ref)
         if first is not None:
@@ -131,6 +132,9 @@ def _optimize(problem, solver, objective, maxiter, progress, report_tolerance, x
             x, status = x_feas, rs.KEPT_PHASE1
             if obj.name == "nearest" and not tolerant:
                 x_line = salvage(problem, x_feas, ph.x)
+                if x_free is not None:  # one motion: also on the line to the per-pose optimum
+                    x_alt = salvage(problem, x_feas, x_free)
+                    x_line = x_alt if problem.distance(x_alt) < problem.distance(x_line) else x_line
                 if problem.distance(x_line) < problem.distance(x_feas):
                     x, status = x_line, rs.ON_LINE_TO_C0
         else:
