@@ -357,7 +357,7 @@ def motion_penalty(q, theta, lower, upper, margins, close, travel=SMOOTH_TRAVEL)
     joints = np.flatnonzero(upper - lower < 4 * np.pi)
     parts = []
     if joints.size:
-        ql = q[:, :, joints]
+        ql = np.ascontiguousarray(q[:, :, joints])  # contiguous: the sums' order is the memory order
         steps = _wrapped(np.diff(ql, axis=1))
         c = ql[:, :1] + np.concatenate([np.zeros((m, 1, joints.size)), np.cumsum(steps, axis=1)], axis=1)
         centre = 0.5 * (c.max(axis=1) + c.min(axis=1))  # (M, J)
@@ -369,15 +369,17 @@ def motion_penalty(q, theta, lower, upper, margins, close, travel=SMOOTH_TRAVEL)
     close = np.asarray(close, dtype=int).reshape(-1, 2)
     if close.shape[0]:
         a, b = close[:, 0], close[:, 1]
-        delta = np.abs(_wrapped(q[:, b] - q[:, a]))  # (M, E, 6)
+        # fancy indexing along the pose axis leaves the pair axis outermost in memory: copied
+        # contiguous, so that each candidate's sums run in the same order whatever M
+        delta = np.abs(_wrapped(np.ascontiguousarray(q[:, b] - q[:, a])))  # (M, E, 6)
         over = np.maximum(delta - travel, 0.0)
         pair = np.sum(over * over, axis=-1)  # (M, E)
         theta = np.asarray(theta, dtype=float)
         s5 = np.sin(theta[..., 4])
         ux, uy = s5 * np.cos(theta[..., 3]), s5 * np.sin(theta[..., 3])
-        dot = ux[:, a] * ux[:, b] + uy[:, a] * uy[:, b]
+        dot = np.ascontiguousarray(ux[:, a] * ux[:, b] + uy[:, a] * uy[:, b])
         w = np.maximum(WRIST_FLOOR - dot, 0.0) / WRIST_SCALE
-        parts.append(pair + w * w)
+        parts.append(np.ascontiguousarray(pair + w * w))
     for part in parts:
         out += np.sum(part, axis=1)
     return out

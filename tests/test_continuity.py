@@ -258,3 +258,145 @@ def test_continuity_false_makes_breaks_a_warning(tray):
     lax = dataclasses.replace(job, optimize=dataclasses.replace(job.optimize, continuity=False))
     r2 = check(lax, res.box2world)
     assert not r2.continuous and r2.ok and "warning" in r2.motion_summary()
+
+
+# -- the global stage's motion term (motion_penalty) and the continuity-aware checks ------------
+
+
+def _theta(q):
+    return q  # DH angles = joint values for these hand-worked cases (only q4, q5 matter)
+
+
+def test_motion_penalty_hand_worked_chart():
+    """A +-180 joint straddling its stop: 179 deg -> -179 deg is 181 deg on the chart, 1 deg out."""
+    q = base(2)
+    q[:, 0] = np.array([179.0, -179.0]) * DEG
+    close = np.array([[0, 1]])
+    lo, hi = L180
+    got = ct.motion_penalty(q[None], _theta(q)[None], lo, hi, np.zeros(6), close)
+    assert got.shape == (1,)
+    np.testing.assert_allclose(got[0], (1.0 * DEG) ** 2, rtol=1e-9)
+    # one side of the stop: no penalty; the check agrees on both
+    q[:, 0] = np.array([178.0, 179.5]) * DEG
+    assert ct.motion_penalty(q[None], q[None], lo, hi, np.zeros(6), close)[0] == 0
+    assert ct.continuity(q, lo, hi, row(2)).continuous
+
+
+def test_motion_penalty_hand_worked_travel_and_flip():
+    lo, hi = KR6
+    close = np.array([[0, 1]])
+    q = base(2)
+    q[:, 1] = np.array([0.0, 70.0]) * DEG  # a close pair: joint 2 moves 70 deg, 10 deg over SMOOTH_TRAVEL
+    got = ct.motion_penalty(q[None], q[None], lo, hi, np.zeros(6), close)[0]
+    np.testing.assert_allclose(got, (70 * DEG - ct.SMOOTH_TRAVEL) ** 2, rtol=1e-9)
+    # a wrist flip near the straight wrist: q4 0 -> 180 deg at q5 = 1 deg
+    q = base(2, q5=1.0)
+    q[:, 3] = np.array([0.0, 180.0]) * DEG
+    dot = np.sin(1 * DEG) ** 2 * np.cos(180 * DEG)
+    want = (180 * DEG - ct.SMOOTH_TRAVEL) ** 2 + ((ct.WRIST_FLOOR - dot) / ct.WRIST_SCALE) ** 2
+    got = ct.motion_penalty(q[None], q[None], lo, hi, np.zeros(6), close)[0]
+    np.testing.assert_allclose(got, want, rtol=1e-9)
+    assert [e.kind for e in ct.continuity(q, lo, hi, row(2)).events] == ["flip"]
+
+
+def test_motion_penalty_wide_joint_past_its_range():
+    """A +-185 deg wrist turning 0 -> 380 deg in 20 deg steps (shown wrapped) spans more than its
+    370 deg range: no chart fits (the check's forced jump). The centring turn (-360 deg) leaves
+    -360 ... -200 deg beyond -185 by 175, 155, ..., 15 deg."""
+    lo, hi = KR6
+    q = base(20)
+    q[:, 3] = _wrap_deg(20.0 * np.arange(20)) * DEG
+    pairs = ct.close_pairs(row(20))
+    got = ct.motion_penalty(q[None], q[None], lo, hi, np.zeros(6), pairs)[0]
+    want = np.sum((np.arange(15.0, 176.0, 20.0) * DEG) ** 2)
+    np.testing.assert_allclose(got, want, rtol=1e-9)
+    assert any(e.kind == "wrap" and e.joints == (3,) for e in ct.continuity(q, lo, hi, row(20)).events)
+    # a turn of 360 deg centred on the middle (-180 ... 180 deg, span 360 < 370) fits on one chart
+    q = base(19)
+    q[:, 3] = _wrap_deg(-180.0 + 20.0 * np.arange(19)) * DEG
+    assert ct.motion_penalty(q[None], q[None], lo, hi, np.zeros(6), ct.close_pairs(row(19)))[0] == 0
+    assert ct.continuity(q, lo, hi, row(19)).continuous
+
+
+def _wrap_deg(x):
+    return (np.asarray(x) + 180.0) % 360.0 - 180.0
+
+
+def test_close_pairs():
+    idx = np.array([[0, 0], [0, 0], [0, 1], [0, 1]])  # two positions, two operations each
+    op = np.array([0, 1, 0, 1])
+    got = ct.close_pairs(idx, op).tolist()
+    assert got == [[0, 1], [0, 2], [1, 3], [2, 3]]  # same position (0-1, 2-3) and neighbours per operation
+
+
+@pytest.fixture(scope="module")
+def tray_motion():
+    from cellplace.optimize import optimize, problem_from_job
+
+    job = load_job(JOBS / "tray-7x9-kr6-edge.yaml")
+    job = dataclasses.replace(job, optimize=dataclasses.replace(job.optimize, continuity=True))
+    problem = problem_from_job(job)
+    free = optimize(dataclasses.replace(problem, motion=None), report_tolerance=False)
+    return job, problem, free
+
+
+def test_score_zero_means_one_motion(tray_motion):
+    """Seeded property: candidates around the tray's per-pose optimum; with the motion term a
+    score of 0 is per-pose feasible and one motion by the exact check; the term only adds."""
+    from cellplace import search as gs
+    from cellplace.optimize import feasible_many
+
+    job, problem, free = tray_motion
+    rng = np.random.default_rng(7)
+    box = problem.layout.blocks[0]
+    X = free.x + rng.normal(scale=[0.08, 0.08, 0.08, 0.4], size=(60, 4))
+    P = np.tile(box.p0, (len(X), 1))
+    P[:, list(box.free)] = X
+    args = (problem.robot, problem.configuration, problem.flange2box, problem.world2base, P, problem.joint_margins())
+    plain = gs.score_candidates(*args)
+    motion = gs.score_candidates(*args, close=problem.motion.close)
+    assert np.all(motion >= plain)
+    ok = feasible_many(problem, X)  # the exact check with the motion
+    assert np.all(ok[motion == 0])
+    assert (motion == 0).any() and (motion > plain).any()  # both kinds occur in this sample
+    # blocking does not change a candidate's score
+    small = gs.score_candidates(*args, block_poses=100, close=problem.motion.close)
+    assert np.array_equal(small, motion)
+
+
+def test_feasible_many_and_segment_respect_the_motion(tray_motion):
+    from cellplace.optimize import feasible_many
+    from cellplace.optimize.segment import nearest_on_segment
+
+    job, problem, free = tray_motion
+    relaxed = dataclasses.replace(problem, motion=None)
+    assert free.feasible and feasible_many(relaxed, free.x[None])[0]
+    assert not feasible_many(problem, free.x[None])[0]  # the per-pose optimum has wrist flips
+    r = optimize_job(job, report_tolerance=False)
+    assert r.feasible and feasible_many(problem, r.x[None])[0]
+    # on the segment from the motion's optimum towards the per-pose one, the motion-aware search
+    # stops before the flips; the per-pose one does not
+    x, found = nearest_on_segment(problem, r.x, free.x)
+    assert found and feasible_many(problem, x[None])[0]
+    assert nearest_on_segment(relaxed, r.x, free.x)[0] == pytest.approx(free.x)
+
+
+def test_reference_search_continuity_mode():
+    """benchmarks/reference_search.py accepts one motion only with continuity=True (paper job)."""
+    import sys
+
+    sys.path.insert(0, str(JOBS.parent / "benchmarks"))
+    from reference_search import reference_search
+
+    from cellplace.optimize import problem_from_job
+    from cellplace.optimize.problem import exact_status
+
+    job = load_job(JOBS / "paper-5x6.yaml")
+    out = reference_search(job, samples=3000, seed=1, refine=2, nm_evaluations=60, continuity=True)
+    assert out["feasible"]
+    problem = problem_from_job(job)
+    q = exact_status(problem, out["x"])[3]
+    r = job.robot
+    assert ct.continuity(q, r.lower, r.upper, job.index, job.operation).continuous
+    free = reference_search(job, samples=3000, seed=1, refine=2, nm_evaluations=60)
+    assert free["feasible"] and free["distance"] < out["distance"]  # the motion costs distance here
