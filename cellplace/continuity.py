@@ -75,8 +75,9 @@ FLIP_Q5 = 10 * DEG
 #: largest joint move (rad) the optimiser (its travel rows) and the global stage's score allow
 #: between close poses: two thirds of the check's WRAP_TRAVEL
 SMOOTH_TRAVEL = WRAP_TRAVEL * 2 / 3
-#: the wrist term's floor of ``u_a . u_b`` (sin^2 of 2 deg) and its scale (sin^2 of 10 deg)
-WRIST_FLOOR = np.sin(FLIP_Q5 / 5) ** 2
+#: the wrist term's floor of ``u_a . u_b`` (0: the bend may not turn by more than 90 deg across
+#: a close pair; a straight wrist that does not turn is fine) and its scale (sin^2 of 10 deg)
+WRIST_FLOOR = 0.0
 WRIST_SCALE = np.sin(FLIP_Q5) ** 2
 
 
@@ -336,9 +337,8 @@ def motion_penalty(q, theta, lower, upper, margins, close, travel=SMOOTH_TRAVEL)
       the short-way move (a wrap or a flip between neighbours moves a joint by 90 deg or more).
     * **wrist flip** -- every close pair: ``max(WRIST_FLOOR - u_a . u_b, 0)^2 / WRIST_SCALE^2``
       with the wrist's bend vector ``u = sin theta5 (cos theta4, sin theta4)`` (the
-      optimiser's wrist rows): positive when the bend turns by 90 deg or more across the pair
-      (a flip: q4 swings by 180 deg through the straight wrist) or the wrist is within about
-      2 deg of straight at both poses.
+      optimiser's wrist rows): positive when the bend turns by more than 90 deg across the
+      pair (a flip: q4 swings by 180 deg through the straight wrist).
 
     0 means the optimiser's continuity rows (:mod:`cellplace.optimize.continuity`) hold up
     to their small margins: no forced wrap along the visiting order, no joint moving more

@@ -22,8 +22,10 @@ pose set is continuous (all rad, >= 0 is feasible):
   a smooth function of the pose, even at theta5 = 0), ``(u_a . u_b - KAPPA) / WRIST_SCALE >= 0``.
   ``u_a . u_b = sin theta5_a sin theta5_b cos(theta4_b - theta4_a) > 0`` means q4 turns by
   less than 90 deg between the two poses, so the wrist does not pass through the
-  straight position between them (a wrist flip swings q4 by 180 deg); KAPPA keeps
-  the pair a little away from it.
+  straight position between them (a wrist flip swings q4 by 180 deg). KAPPA is 0: a
+  positive floor (it was sin^2 2 deg) also forbids a wrist that merely passes near the
+  straight position without turning -- the check accepts that, and the nearest continuous
+  frame of a top-down job often has one (the M-20iA pallet behind the robot: q5 = 0.03 deg).
 
 Joints with a range over 360 deg get no chart/travel rows (their chart may use another
 turn); their wraps, and anything else these rows miss, are caught by the exact check
@@ -58,7 +60,7 @@ TRAVEL = ct.SMOOTH_TRAVEL
 #: the chart rows keep this much (rad) from a stop (less for a joint whose values spread less):
 #: a value on a +-180 stop may be charted at its other end
 CHART_EPS = 1e-4
-#: the wrist rows' floor of ``u_a . u_b`` (sin^2 of 2 deg: the check's near-straight angle / 5)
+#: the wrist rows' floor of ``u_a . u_b`` (0: q4 turns by at most 90 deg across a close pair)
 KAPPA = ct.WRIST_FLOOR
 #: the wrist rows are divided by this (sin^2 of 10 deg), so that they are of order one near the floor
 WRIST_SCALE = ct.WRIST_SCALE

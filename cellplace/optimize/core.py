@@ -23,6 +23,11 @@ from .toolaxis import ToolAxis
 
 __all__ = ["optimize", "problem_from_job", "optimize_job", "optimize_all_configurations"]
 
+#: the constrained phase of one motion (after a per-pose optimum that is not one) gets this
+#: share of ``maxiter`` per solve: from a start it can improve on, SLSQP converges in a few
+#: dozen iterations; from a poor one it cycles (incompatible linearised rows) until the budget
+MOTION_ITERATIONS = 0.5
+
 
 def optimize(
     problem: Problem,
@@ -120,7 +125,8 @@ def _optimize(problem, solver, objective, maxiter, progress, report_tolerance, x
                 ph.x = tol_out.x
             feasible2, worst2 = (tol_out.exact[0], tol_out.exact[1]) if tol_out.exact else (False, worst)
         else:
-            ph, (feasible2, worst2, _, _) = criterion_phase(problem, obj, x, q_ref, solver, maxiter, rec)
+            cap = maxiter if problem.motion is None else max(1, int(maxiter * MOTION_ITERATIONS))
+            ph, (feasible2, worst2, _, _) = criterion_phase(problem, obj, x, q_ref, solver, cap, rec)
             phases.append(ph)
         if feasible2:
             x, worst = ph.x, worst2
