@@ -400,3 +400,23 @@ def test_reference_search_continuity_mode():
     assert ct.continuity(q, r.lower, r.upper, job.index, job.operation).continuous
     free = reference_search(job, samples=3000, seed=1, refine=2, nm_evaluations=60)
     assert free["feasible"] and free["distance"] < out["distance"]  # the motion costs distance here
+
+
+def test_pallet_edge_the_per_pose_optimum_is_one_motion():
+    """The M-20iA edge pallet: the per-pose optimum (145.5 mm) is one motion, so with the motion
+    required optimize returns it (before the per-pose phase first: 754 mm, the run from C0
+    without a frame); the global stage's starts of score 0 are one motion by the exact check."""
+    from cellplace.optimize import feasible_many, problem_from_job
+    from cellplace.optimize.multistart import search_starts
+
+    job = load_job(JOBS / "pallet-8x10-m20ia-edge.yaml")
+    strict = dataclasses.replace(job, optimize=dataclasses.replace(job.optimize, continuity=True))
+    free = optimize_job(job, report_tolerance=False)
+    r = optimize_job(strict, report_tolerance=False)
+    assert free.feasible and r.feasible
+    assert r.distance == pytest.approx(free.distance, abs=1e-6)
+    q = check(strict, r.frame)
+    assert q.all_feasible and q.continuous and q.ok
+    problem = problem_from_job(strict)
+    X, scores = search_starts(problem, strict.optimize.search)
+    assert len(X) and np.all(feasible_many(problem, X[scores == 0])) and (scores == 0).any()

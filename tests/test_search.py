@@ -29,7 +29,7 @@ DEG = np.pi / 180
 @pytest.fixture(scope="module")
 def hard():
     job = load_job(HARD)
-    # the global stage scores per-pose feasibility, not continuity (optimize: continuity is not wired into it)
+    # the per-pose problem: these tests are of the per-pose score (the motion term: tests/test_continuity.py)
     return job, dataclasses.replace(problem_from_job(job), motion=None)
 
 
