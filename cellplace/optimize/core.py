@@ -113,6 +113,12 @@ def _optimize(problem, solver, objective, maxiter, progress, report_tolerance, x
             x_free = ph.x  # not one motion when first is None: the salvage below also looks towards it
         if first is None and (problem.motion is None or tolerant):
             x, q_ref = obj.warm_start(problem, x, feasible, q_ref)
+        elif first is None and feasible and obj.name == "nearest":
+            # one motion from a feasible start: the constrained phase starts from the motion's
+            # frame nearest C0 on the lines towards the per-pose optimum and C0
+            x_warm = salvage(problem, x, x_free)
+            if problem.distance(x_warm) < problem.distance(x):
+                x, q_ref = x_warm, exact_status(problem, x_warm)[3]
         if first is not None:
             feasible2, worst2 = first[0], first[1]
         elif tolerant:
