@@ -27,6 +27,8 @@ __all__ = ["optimize", "problem_from_job", "optimize_job", "optimize_all_configu
 #: share of ``maxiter`` per solve: from a start it can improve on, SLSQP converges in a few
 #: dozen iterations; from a poor one it cycles (incompatible linearised rows) until the budget
 MOTION_ITERATIONS = 0.5
+#: ... and this share from a start that is not one motion itself (its rows start violated)
+MOTION_ITERATIONS_BROKEN = 0.2
 
 
 def optimize(
@@ -131,7 +133,8 @@ def _optimize(problem, solver, objective, maxiter, progress, report_tolerance, x
                 ph.x = tol_out.x
             feasible2, worst2 = (tol_out.exact[0], tol_out.exact[1]) if tol_out.exact else (False, worst)
         else:
-            cap = maxiter if problem.motion is None else max(1, int(maxiter * MOTION_ITERATIONS))
+            share = MOTION_ITERATIONS if feasible else MOTION_ITERATIONS_BROKEN  # from a start with a break: less
+            cap = maxiter if problem.motion is None else max(1, int(maxiter * share))
             ph, (feasible2, worst2, _, _) = criterion_phase(problem, obj, x, q_ref, solver, cap, rec)
             phases.append(ph)
         if feasible2:
