@@ -116,8 +116,8 @@ class OptimizeSpec:
     ``max_seconds``: time budget of one optimisation (per configuration), s.
     ``continuity``: the poses must form one motion (no wrap through a stop, no wrist
     flip between neighbouring poses): a constraint of the optimiser and, in ``check``,
-    a break makes the result infeasible. Default False: opt in (see docs/job-files.md; the
-    global stage does not yet score continuity, so with it on the optimiser finds worse frames).
+    a break makes the result infeasible. Default False: opt in (see docs/job-files.md; with it
+    on the optimiser is several times slower, docs/search-and-continuity.md).
     """
 
     variables: tuple = VARIABLES
