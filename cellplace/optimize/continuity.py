@@ -22,8 +22,10 @@ pose set is continuous (all rad, >= 0 is feasible):
   a smooth function of the pose, even at theta5 = 0), ``(u_a . u_b - KAPPA) / WRIST_SCALE >= 0``.
   ``u_a . u_b = sin theta5_a sin theta5_b cos(theta4_b - theta4_a) > 0`` means q4 turns by
   less than 90 deg between the two poses, so the wrist does not pass through the
-  straight position between them (a wrist flip swings q4 by 180 deg); KAPPA keeps
-  the pair a little away from it.
+  straight position between them (a wrist flip swings q4 by 180 deg). KAPPA is 0: a
+  positive floor (it was sin^2 2 deg) also forbids a wrist that merely passes near the
+  straight position without turning -- the check accepts that, and the nearest continuous
+  frame of a top-down job often has one (the M-20iA pallet behind the robot: q5 = 0.03 deg).
 
 Joints with a range over 360 deg get no chart/travel rows (their chart may use another
 turn); their wraps, and anything else these rows miss, are caught by the exact check
@@ -54,14 +56,14 @@ __all__ = [
 ]
 
 #: largest joint move (rad) the optimiser allows between close poses (the check's limit is 90 deg)
-TRAVEL = ct.WRAP_TRAVEL * 2 / 3
+TRAVEL = ct.SMOOTH_TRAVEL
 #: the chart rows keep this much (rad) from a stop (less for a joint whose values spread less):
 #: a value on a +-180 stop may be charted at its other end
 CHART_EPS = 1e-4
-#: the wrist rows' floor of ``u_a . u_b`` (sin^2 of 2 deg: the check's near-straight angle / 5)
-KAPPA = np.sin(ct.FLIP_Q5 / 5) ** 2
+#: the wrist rows' floor of ``u_a . u_b`` (0: q4 turns by at most 90 deg across a close pair)
+KAPPA = ct.WRIST_FLOOR
 #: the wrist rows are divided by this (sin^2 of 10 deg), so that they are of order one near the floor
-WRIST_SCALE = np.sin(ct.FLIP_Q5) ** 2
+WRIST_SCALE = ct.WRIST_SCALE
 
 
 def _wrap(x):
@@ -83,11 +85,7 @@ class MotionPairs:
         index = np.asarray(index, dtype=int).reshape(-1, 2)
         n = index.shape[0]
         op = np.zeros(n, dtype=int) if operation is None else np.asarray(operation, dtype=int).reshape(n)
-        seq = np.stack([np.arange(n - 1), np.arange(1, n)], -1) if n > 1 else np.zeros((0, 2), int)
-        same = np.all(index[seq[:, 0]] == index[seq[:, 1]], axis=1)
-        nb = ct.neighbour_pairs(index, op)
-        close = ct._unique_pairs(np.concatenate([nb, seq[same]]), max(n, 1))
-        return cls(index=index, operation=op, close=close)
+        return cls(index=index, operation=op, close=ct.close_pairs(index, op))
 
 
 def _theta_map(robot):
@@ -176,3 +174,39 @@ def motion_ok(problem, q):
     r = problem.robot
     wrist = np.abs(np.sin(r.theta_from_q(q)[:, 4]))
     return ct.continuity(q, r.lower, r.upper, pairs.index, pairs.operation, None, wrist).continuous
+
+
+def relaxed(problem):
+    """The problem without the motion requirement (cached on the problem: the per-pose relaxation)."""
+    key = "_relaxed"
+    free = problem.__dict__.get(key)
+    if free is None:
+        import copy
+
+        free = copy.copy(problem)
+        free.motion = None
+        free.__dict__.pop(key, None)
+        problem.__dict__[key] = free
+    return free
+
+
+def relaxed_criterion(problem, objective, x, q_ref, solver, maxiter, rec):
+    """The criterion phase of the per-pose relaxation first (``problem`` without its motion):
+    its optimum is also the motion's when the exact check finds it one motion (the motion
+    only removes frames), and the relaxed phase runs without the continuity rows, which a
+    start with a break violates (SLSQP then often wanders far). Returns ``(PhaseResult,
+    exact)`` with ``exact`` the :func:`~.problem.exact_status` of ``problem`` at its end,
+    or ``(PhaseResult, None)`` when the relaxed end is not one motion (the phase is then
+    named ``<objective> per pose`` and the caller runs the constrained phase)."""
+    from .phases import criterion_phase
+    from .problem import exact_status
+
+    free = relaxed(problem)
+    feasible = exact_status(free, x)[0]
+    xr, qr = objective.warm_start(free, x, feasible, q_ref)
+    ph, exact = criterion_phase(free, objective, xr, qr, solver, maxiter, rec)
+    if exact[0] and motion_ok(problem, exact[3]):
+        return ph, exact
+    ph.name = f"{ph.name} per pose"
+    ph.feasible = False
+    return ph, None
