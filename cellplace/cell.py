@@ -46,7 +46,7 @@ from .job import (
 from .kinematics import CONFIG_NAMES
 from .plausible import MAX_POSES_ENV, Units, check_job_numbers, max_poses
 from .robot import is_path_spec
-from .schema import Field, load_yaml, parse_yaml
+from .schema import Field, LineDict, load_yaml, parse_yaml
 from .units import MM2, m_to_mm, rad_to_deg, read_units
 
 __all__ = [
@@ -62,6 +62,10 @@ __all__ = [
     "cell_problem",
     "optimize_cell_job",
     "check_cell",
+    "check_result",
+    "cell_limits",
+    "station_job",
+    "station_tolerances",
     "CellCheck",
     "cell_check_document",
     "cell_optimize_document",
@@ -84,7 +88,23 @@ STATION_KEYS = {
 }
 BASE_KEYS = {"frame", "variables", "bounds"}
 #: the cell-level optimize keys (the variables and bounds belong to the base and the stations)
-CELL_OPTIMIZE_KEYS = {"objective", "solver", "smoothing", "angle_scale", "min_margin", "max_iterations"}
+CELL_OPTIMIZE_KEYS = {
+    "objective",
+    "solver",
+    "smoothing",
+    "angle_scale",
+    "min_margin",
+    "max_iterations",
+    "table",
+    "keepout",
+    "floor",
+    "footprint_margin",
+    "station_gap",
+    "reach_margin",
+    "min_elbow",
+    "min_wrist",
+    "tolerance",
+}
 CELL_OBJECTIVES = ("nearest", "margin", "manipulability", "feasibility")
 
 
@@ -99,6 +119,8 @@ class Station:
     job: Job
     relative_to: str | None = None
     offset: np.ndarray | None = None
+    #: ``configuration: auto``: chosen by the optimiser (``job.configuration`` is 0 until then)
+    auto: bool = False
 
 
 @dataclass(frozen=True, eq=False)
@@ -120,6 +142,8 @@ class Cell:
     stations: list
     visit: list
     data: dict = field(repr=False, default_factory=dict)
+    #: ``optimize: station_gap`` (m): every two stations' footprints at least this far apart; None = not asked for
+    station_gap: float | None = None
 
     @property
     def n_poses(self):
@@ -192,9 +216,17 @@ def cell_from_data(data, file="<job>", job_dir=None):
     else:
         base2world = read_frame(top.get("base2world"), default=np.eye(4), **units)
     of = top.get("optimize")
+    station_gap = None
     if of.value is not None:
         of.mapping(allowed=CELL_OPTIMIZE_KEYS)
+        if of.has("station_gap"):
+            station_gap = of["station_gap"].number(minimum=0) * length
+        if "station_gap" in of.value:  # not a classic job's key: read_optimize gets the rest
+            rest = LineDict({k: v for k, v in of.value.items() if k != "station_gap"})
+            rest.lines, rest.line = getattr(of.value, "lines", {}), getattr(of.value, "line", None)
+            of = Field(rest, of.file, of.path, of.line)
     spec = read_optimize(of, **units)
+    _check_cell_optimize(top, spec, robot, base2world, base_vars)
     if spec.objective not in CELL_OBJECTIVES:
         raise of["objective"].error(
             f"objective '{spec.objective}' is not available for cells; expected one of: {', '.join(CELL_OBJECTIVES)}"
@@ -220,7 +252,9 @@ def cell_from_data(data, file="<job>", job_dir=None):
             if axis is not None:  # the cell optimiser has no closed-form q6 step (optimize/cell.py)
                 key = entry["operations"].list()[k]["tool_axis"]
                 raise key.error("tool_axis is not supported in a cell's stations yet; use it in a single-station job")
-        configuration = _read_configuration(entry.get("configuration"))
+        cf = entry.get("configuration")
+        auto = isinstance(cf.value, str) and cf.value.strip().lower() == "auto"
+        configuration = 0 if auto else _read_configuration(cf)
         frame = read_frame(entry["frame"], **units)
         parent = None
         if entry.has("relative_to"):
@@ -266,7 +300,7 @@ def cell_from_data(data, file="<job>", job_dir=None):
             optimize=dataclasses.replace(spec, variables=variables, bounds=bounds),
             data=entry.value,
         )
-        stations.append(Station(name, job, parent, frame if parent is not None else None))
+        stations.append(Station(name, job, parent, frame if parent is not None else None, auto))
     total = sum(st.job.n_poses for st in stations)
     if total > max_poses():
         raise sf.error(
@@ -333,7 +367,33 @@ def cell_from_data(data, file="<job>", job_dir=None):
         stations=ordered,
         visit=visit,
         data=data,
+        station_gap=station_gap,
     )
+
+
+def _check_cell_optimize(top, spec, robot, base2world, base_vars):
+    """The cell-wide ``optimize:`` keys that depend on the robot and the base (as a job's)."""
+    if not top.has("optimize"):
+        return
+    f = top["optimize"]
+    half = 0.5 * (robot.upper - robot.lower)
+    if spec.min_margin >= half.min():
+        raise f["min_margin"].error(
+            f"expected a margin below half the narrowest joint range ({rad_to_deg(half.min()):g} deg), "
+            f"got {rad_to_deg(spec.min_margin):g}"
+        )
+    g = robot.geometry
+    room = 0.5 * (abs(g.a2) + g.L3 - abs(abs(g.a2) - g.L3))
+    if spec.reach_margin >= room:
+        raise f["reach_margin"].error(
+            f"expected a reach margin below half the arm's radial range ({m_to_mm(room):g} mm), "
+            f"got {m_to_mm(spec.reach_margin):g}"
+        )
+    if spec.keepout is not None and (abs(base2world[2, 2]) < 1 - 1e-9 or {"b", "c"} & set(base_vars)):
+        raise f["keepout"].error(
+            "the keep-out cylinder is around axis 1, which must stay vertical in the world: "
+            "expected a base frame without tilt and no base variables b, c"
+        )
 
 
 def load_cell(path):
@@ -361,12 +421,36 @@ def _params(frame):
     return np.concatenate([xyz, abc])
 
 
-def cell_problem(cell):
-    """The :class:`~cellplace.optimize.cell.CellProblem` of a cell (stations in stacking order)."""
+def cell_limits(cell):
+    """The cell's :class:`~cellplace.optimize.keepout.StationLimits` (``optimize:`` ``table``,
+    ``keepout``, ``floor``, ``footprint_margin``, ``station_gap`` and the design keys), or None."""
+    from .optimize.keepout import StationLimits, footprint_corners
+
+    spec = cell.optimize
+    n = len(cell.stations)
+    limits = StationLimits(
+        corners=tuple(footprint_corners(s.job.position2box[:, :3, 3], spec.footprint_margin) for s in cell.stations),
+        table=spec.table,
+        keepout=spec.keepout,
+        floor=None if spec.floor is None else spec.floor[0],
+        clearance=0.0 if spec.floor is None else spec.floor[1],
+        gap=cell.station_gap,
+        pairs=tuple((i, j) for i in range(n) for j in range(i + 1, n)),
+        reach_margin=spec.reach_margin,
+        min_elbow=spec.min_elbow,
+        min_wrist=spec.min_wrist,
+        min_margin=spec.min_margin,
+    )
+    return limits if limits.active else None
+
+
+def cell_problem(cell, configurations=None):
+    """The :class:`~cellplace.optimize.cell.CellProblem` of a cell (stations in stacking order),
+    station ``i`` in ``configurations[i]`` if given (else its own; 0 for ``auto``)."""
     from .optimize.cell import CellProblem, StationSpec, free_indices
 
     specs = []
-    for s in cell.stations:
+    for k, s in enumerate(cell.stations):
         spec = s.job.optimize
         p0 = _params(s.offset if s.relative_to is not None else s.job.box2world)
         parent = None if s.relative_to is None else cell.index(s.relative_to)
@@ -374,7 +458,7 @@ def cell_problem(cell):
             StationSpec(
                 s.name,
                 s.job.slot2box,
-                s.job.configuration,
+                s.job.configuration if configurations is None else int(configurations[k]),
                 p0,
                 free_indices(spec.variables),
                 spec.bounds_array(),
@@ -392,21 +476,70 @@ def cell_problem(cell):
         angle_scale=spec.angle_scale,
         min_margin=spec.min_margin,
         smoothing=spec.smoothing or None,
+        limits=cell_limits(cell),
     )
 
 
-def optimize_cell_job(cell, solver=None, objective=None, progress=None):
-    """Optimise a cell: a :class:`~cellplace.optimize.cell.CellResult`."""
-    from .optimize.cell import optimize_cell
+def optimize_cell_job(cell, solver=None, objective=None, progress=None, tolerance=True):
+    """Optimise a cell: a :class:`~cellplace.optimize.cell.CellResult`; stations with
+    ``configuration: auto`` get theirs chosen (:func:`~cellplace.optimize.cell.optimize_cell_auto`).
+    With ``tolerance`` its ``tolerances`` hold per station the placement tolerance of the
+    result (:func:`station_tolerances`)."""
+    from .optimize.cell import optimize_cell, optimize_cell_auto
 
     spec = cell.optimize
-    return optimize_cell(
-        cell_problem(cell),
-        solver=solver or spec.solver,
-        objective=objective or spec.objective,
-        maxiter=spec.max_iterations,
-        progress=progress,
-    )
+    problem = cell_problem(cell)
+    kw = {
+        "solver": solver or spec.solver,
+        "objective": objective or spec.objective,
+        "maxiter": spec.max_iterations,
+        "progress": progress,
+    }
+    if any(s.auto for s in cell.stations):
+        out = optimize_cell_auto(problem, [s.auto for s in cell.stations], **kw)
+    else:
+        out = optimize_cell(problem, **kw)
+    if tolerance:
+        out.tolerances = station_tolerances(cell, out.base2world, out.station2world, out.configurations)
+    return out
+
+
+def station_job(cell, i, base2world, station2world, configuration=None):
+    """Station ``i`` as a classic :class:`Job` at the given frames (its variables none: the
+    frame is the one given)."""
+    s = cell.stations[i]
+    job = dataclasses.replace(s.job, base2world=np.asarray(base2world, dtype=float))
+    job = job.with_frame(np.asarray(station2world, dtype=float))
+    if configuration is not None:
+        job = dataclasses.replace(job, configuration=int(configuration))
+    return job
+
+
+def station_tolerances(cell, base2world, station2world, configurations):
+    """Per station (stacking order) ``{"held": HeldTolerance, "requested": ToleranceCheck or
+    None}``: the station's frame alone moved by the error (the base and the other stations
+    at their frames), each check exact (:mod:`cellplace.optimize.tolerance`: the joints,
+    reach, ``min_margin``, the design keys, table, keep-out and floor; not the separation
+    of the stations)."""
+    import time
+
+    from .optimize import problem_from_job
+    from .optimize.tolerance import check_tolerance, held_tolerance
+
+    out = []
+    for i in range(len(cell.stations)):
+        job = station_job(cell, i, base2world, station2world[i], configurations[i])
+        job = dataclasses.replace(job, optimize=dataclasses.replace(job.optimize, variables=(), bounds={}))
+        problem = problem_from_job(job)
+        x = problem.start()
+        t0 = time.perf_counter()
+        held = held_tolerance(problem, x)
+        held.extra["seconds"] = time.perf_counter() - t0
+        req = None
+        if cell.optimize.tolerance is not None:
+            req = check_tolerance(problem, x, cell.optimize.tolerance)
+        out.append({"held": held, "requested": req})
+    return out
 
 
 # --------------------------------------------------------------------------------------
@@ -417,16 +550,26 @@ def optimize_cell_job(cell, solver=None, objective=None, progress=None):
 class CellCheck:
     """The exact check of every station at ``base2world`` and ``station2world`` (stacking
     order): ``results`` one :class:`~cellplace.check.CheckResult` per station; ``verified``
-    per station (:func:`cellplace.check.verify`)."""
+    per station (:func:`cellplace.check.verify`, and apart from every other station by
+    ``optimize: station_gap``); ``separation`` per pair ``(i, j, distance m)`` of the
+    footprints (with ``station_gap``; <= 0: they overlap); ``tolerances`` per station the
+    optimiser's tolerance record (:func:`station_tolerances`) or empty."""
 
     cell: Cell
     base2world: np.ndarray
     results: list
     verified: list
+    separation: list = field(default_factory=list)
+    tolerances: list = field(default_factory=list)
+
+    @property
+    def tolerance_held(self):
+        """False if a requested ``optimize: tolerance`` is not held by some station."""
+        return all(t["requested"] is None or t["requested"].held for t in self.tolerances)
 
     @property
     def feasible(self):
-        return all(self.verified)
+        return all(self.verified) and self.tolerance_held
 
     @property
     def n(self):
@@ -436,18 +579,71 @@ class CellCheck:
     def n_feasible(self):
         return sum(r.n_feasible for r in self.results)
 
+    def too_close(self, i):
+        """``[(other station's index, distance m)]`` of the pairs with station ``i`` that break ``station_gap``."""
+        gap = self.cell.station_gap
+        out = []
+        for a, b, d in self.separation:
+            if i in (a, b) and d < gap - 1e-9:
+                out.append((b if a == i else a, d))
+        return out
 
-def check_cell(cell, base2world=None, station2world=None):
-    """Check every station of ``cell`` (default: the start frames) -> :class:`CellCheck`."""
+
+def _station_separation(cell, station2world):
+    """``[(i, j, distance m)]`` of every pair's footprints (projected on the world xy)."""
+    from .optimize.keepout import exact_separation, footprint_corners
+
+    margin = cell.optimize.footprint_margin
+    P = []
+    for s, S in zip(cell.stations, station2world):
+        c = footprint_corners(s.job.position2box[:, :3, 3], margin)
+        P.append((c @ S[:3, :3].T + S[:3, 3])[:, :2])
+    n = len(P)
+    return [(i, j, float(exact_separation(P[i][None], P[j][None])[0])) for i in range(n) for j in range(i + 1, n)]
+
+
+def check_cell(cell, base2world=None, station2world=None, configurations=None):
+    """Check every station of ``cell`` (default: the start frames) -> :class:`CellCheck`.
+
+    ``configurations`` per station (stacking order; default each station's own). A
+    station with ``configuration: auto`` and none given is checked in the configuration
+    that does best there (verified, then the most feasible poses, then the larger worst
+    margin, then the lower index)."""
     base = cell.base2world if base2world is None else np.asarray(base2world, dtype=float)
+    frames = [s.job.box2world for s in cell.stations] if station2world is None else list(station2world)
     results, ok = [], []
     for i, s in enumerate(cell.stations):
-        frame = s.job.box2world if station2world is None else station2world[i]
         job = dataclasses.replace(s.job, base2world=base)
-        r = chk.check(job, box2world=frame)
-        results.append(r)
-        ok.append(chk.verify(job, r))
-    return CellCheck(cell, base, results, ok)
+        if configurations is not None:
+            options = [int(configurations[i])]
+        else:
+            options = list(range(8)) if s.auto else [s.job.configuration]
+        best = None
+        for c in options:
+            jc = dataclasses.replace(job, configuration=c)
+            r = chk.check(jc, box2world=frames[i])
+            v = chk.verify(jc, r)
+            w = r.margin_min[r.reachable].min() if r.reachable.any() else -np.inf
+            key = (not v, -r.n_feasible, -float(w), c)
+            if best is None or key < best[0]:
+                best = (key, r, v)
+        results.append(best[1])
+        ok.append(best[2])
+    separation = []
+    if cell.station_gap is not None:
+        separation = _station_separation(cell, frames)
+        for a, b, d in separation:
+            if d < cell.station_gap - 1e-9:
+                ok[a] = ok[b] = False
+    return CellCheck(cell, base, results, ok, separation)
+
+
+def check_result(cell, out):
+    """The exact check of an optimiser's :class:`~cellplace.optimize.cell.CellResult`: its
+    frames and configurations, with its per-station tolerance records."""
+    checked = check_cell(cell, out.base2world, out.station2world, out.configurations or None)
+    checked.tolerances = list(getattr(out, "tolerances", []) or [])
+    return checked
 
 
 def _worst_margin_deg(res):
@@ -471,7 +667,27 @@ def cell_check_document(checked):
         doc["feasible"] = bool(checked.verified[i])
         doc["worst_margin_deg"] = _worst_margin_deg(r)
         doc["variables"] = list(s.job.optimize.variables)
+        doc["configuration_auto"] = bool(s.auto)
+        if cell.station_gap is not None:
+            doc["too_close"] = [
+                {"station": cell.stations[j].name, "distance_mm": float(m_to_mm(d))} for j, d in checked.too_close(i)
+            ]
+        if checked.tolerances:
+            doc["tolerance"] = _tolerance_doc(checked.tolerances[i], cell.optimize.tolerance)
         stations.append(doc)
+    extra = {}
+    if cell.station_gap is not None:
+        extra["station_gap_mm"] = float(m_to_mm(cell.station_gap))
+        extra["separation"] = [
+            {
+                "stations": [cell.stations[a].name, cell.stations[b].name],
+                "distance_mm": float(m_to_mm(d)),
+                "ok": bool(d >= cell.station_gap - 1e-9),
+            }
+            for a, b, d in checked.separation
+        ]
+    if checked.tolerances:
+        extra["tolerance_held"] = checked.tolerance_held
     return to_jsonable(
         {
             "job": str(cell.file),
@@ -484,8 +700,29 @@ def cell_check_document(checked):
             "order": [cell.stations[i].name for i in cell.visit],
             "index_base": 0,
             "stations": stations,
+            **extra,
         }
     )
+
+
+def _tolerance_doc(rec, requested):
+    """One station's tolerance record in mm and deg: ``held_mm``, ``held_deg``, ``beyond_mm``
+    and, with ``optimize: tolerance``, ``requested: {xyz, abc, held, frames_checked}``."""
+    h = rec["held"]
+    doc = {
+        "held_mm": float(m_to_mm(h.held)),
+        "held_deg": float(rad_to_deg(h.held_angle)),
+        "beyond_mm": None if h.beyond is None else float(m_to_mm(h.beyond)),
+        "seconds": float(h.extra.get("seconds", 0.0)),
+    }
+    if rec["requested"] is not None:
+        doc["requested"] = {
+            "xyz": [float(v) for v in m_to_mm(requested[:3])],
+            "abc": [float(v) for v in rad_to_deg(requested[3:])],
+            "held": bool(rec["requested"].held),
+            "frames_checked": int(rec["requested"].n_frames),
+        }
+    return doc
 
 
 def cell_optimize_document(cell, out, before, after):
@@ -493,9 +730,24 @@ def cell_optimize_document(cell, out, before, after):
     plus the solver's figures, ``initial_base`` and each station's ``initial_frame``."""
     r = out.result
     doc = cell_check_document(after)
+    choice = getattr(out, "choice", None)
     for st, i in zip(doc["stations"], cell.visit):
         st["initial_frame"] = frame_dict(cell.stations[i].job.box2world)
         st["n_feasible_initial"] = before.results[i].n_feasible
+        if choice is not None and choice.auto[i]:
+            st["configuration_choice"] = {
+                "plausible": [int(c) for c in choice.plausible[i]],
+                "screened": [
+                    {"configuration": c, "name": CONFIG_NAMES[c], "feasible_alone": v[0], "failing_alone": v[1]}
+                    for c, v in sorted(choice.screened[i].items())
+                ],
+            }
+    if choice is not None:
+        doc["configuration_search"] = {
+            "method": choice.method,
+            "combinations": len(choice.tried),
+            "tried": [{"configurations": list(c), "feasible": f} for c, f, _ in choice.tried],
+        }
     doc.update(
         {
             "solver": r.solver,
@@ -529,7 +781,7 @@ def _objective(r):
 # files
 
 
-def cell_yaml(cell, base2world, station2world, out_dir):
+def cell_yaml(cell, base2world, station2world, out_dir, configurations=None):
     """``result.yaml`` of a cell: the cell with the base frame and every free station's
     frame replaced (tied stations keep their offsets); robot paths relative to ``out_dir``."""
     import yaml
@@ -547,6 +799,8 @@ def cell_yaml(cell, base2world, station2world, out_dir):
         s, frame = by_name[entry["name"]]
         if s.relative_to is None:
             entry["frame"] = frame_yaml(frame, *units)
+        if s.auto and configurations:  # the chosen one: checking the file gives the same answer
+            entry["configuration"] = CONFIG_NAMES[int(configurations[cell.index(s.name)])]
     if is_path_spec(cell.robot_spec):
         robot_path = Path(cell.robot_spec)
         if not robot_path.is_absolute():
@@ -574,7 +828,8 @@ def write_cell_outputs(out_dir, cell, out, before, after):
     out_dir = Path(out_dir)
     with staged_directory(out_dir) as stage:
         stage.path("result.yaml").write_text(
-            cell_yaml(cell, out.base2world, out.station2world, out_dir), encoding="utf-8"
+            cell_yaml(cell, out.base2world, out.station2world, out_dir, getattr(out, "configurations", None)),
+            encoding="utf-8",
         )
         write_csv_text(stage.path("poses.csv"), ("station", *chk.CSV_COLUMNS), cell_csv_rows(after))
         plots.cell_plan(stage.path("plan.png"), before, after)
@@ -587,12 +842,24 @@ def station_line(checked, i):
     d = frame_dict(r.box2world)
     w = _worst_margin_deg(r)
     tied = f", relative_to {s.relative_to}" if s.relative_to else ""
-    return (
+    auto = " chosen by auto" if s.auto else ""
+    line = (
         f"station {s.name}{tied}: {'feasible' if checked.verified[i] else 'NOT feasible'}, "
-        f"{r.n_feasible}/{r.n} poses, configuration {r.configuration} ({CONFIG_NAMES[r.configuration]}), "
+        f"{r.n_feasible}/{r.n} poses, configuration {r.configuration} ({CONFIG_NAMES[r.configuration]}{auto}), "
         f"worst margin {'-' if w is None else f'{w:.2f} deg'}, frame xyz ({' '.join(f'{v:.1f}' for v in d['xyz'])}) mm "
         f"abc ({' '.join(f'{v:.2f}' for v in d['abc'])}) deg"
     )
+    for j, dist in checked.too_close(i) if checked.cell.station_gap is not None else ():
+        what = "overlaps" if dist <= 0 else f"{m_to_mm(dist):.1f} mm from"
+        line += (
+            f"; {what} station {checked.cell.stations[j].name} (station_gap {m_to_mm(checked.cell.station_gap):g} mm)"
+        )
+    if checked.tolerances:
+        t = _tolerance_doc(checked.tolerances[i], checked.cell.optimize.tolerance)
+        line += f"; holds ±{t['held_mm']:.3f} mm / ±{t['held_deg']:.4f} deg"
+        if "requested" in t:
+            line += f", requested tolerance {'held' if t['requested']['held'] else 'NOT held'}"
+    return line
 
 
 def base_line(base2world, variables):

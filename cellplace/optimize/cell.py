@@ -48,7 +48,17 @@ from .core import optimize
 from .problem import Problem
 from .variables import BoxPose, Layout
 
-__all__ = ["BasePose", "CellLayout", "StationSpec", "CellProblem", "CellResult", "optimize_cell"]
+__all__ = [
+    "BasePose",
+    "CellLayout",
+    "StationSpec",
+    "CellProblem",
+    "CellResult",
+    "ConfigurationChoice",
+    "MAX_COMBINATIONS",
+    "optimize_cell",
+    "optimize_cell_auto",
+]
 
 
 class BasePose(BoxPose):
@@ -157,6 +167,7 @@ class CellProblem(Problem):
         smoothing: float | None = DEFAULT_EPS,
         gradients: str = "analytic",
         fd_step: float = 1e-6,
+        limits=None,
     ):
         if not stations:
             raise ValueError("a cell needs at least one station")
@@ -168,8 +179,15 @@ class CellProblem(Problem):
         self.smoothing = smoothing
         self.gradients = gradients
         self.fd_step = fd_step
+        # the design keys live in ``limits`` (rows of every phase, part of the exact check):
+        # the single-station fixed-point loop (fixedpoint.py) copies a Problem with
+        # dataclasses.replace, which a CellProblem is not built for
         self.reach_margin = self.min_elbow = self.min_wrist = 0.0
         self.tolerance = None
+        #: the cell constraints (:class:`~cellplace.optimize.keepout.StationLimits`) or None
+        self.limits = limits if limits is not None and limits.active else None
+        self.cell = self.limits  # the phases add CellRows, which call self.cell.rows(...)
+        self._base_args = (np.asarray(base_p0, dtype=float), tuple(int(i) for i in base_free), base_bounds)
         base_free = tuple(int(i) for i in base_free)
         base = BasePose(base_p0, base_free, np.reshape(base_bounds, (len(base_free), 2)), angle_scale)
         blocks = []
@@ -269,6 +287,64 @@ class CellProblem(Problem):
             out.append((dwcp, dom))
         return out
 
+    def world_tangents(self, x, i, points, frames=None):
+        """Velocities in the world ``(k, n, 3)`` of points ``(n, 3)`` fixed in station ``i``'s
+        frame, per variable (the base moves none of them)."""
+        values = self.layout.split(x)
+        frames = self.layout.block_frames(x) if frames is None else frames
+        chain = self.layout.chains[i]
+        out = np.zeros((self.n_vars, points.shape[0], 3))
+        pts = [None] * len(chain)
+        pts[-1] = points
+        for j in range(len(chain) - 2, -1, -1):
+            f = frames[chain[j + 1]]
+            pts[j] = pts[j + 1] @ f[:3, :3].T + f[:3, 3]
+        rot = np.eye(3)
+        for j, b in enumerate(chain):
+            block = self.layout.blocks[b]
+            if block.size:
+                out[self.layout.slices[b]] = block.tangents(values[b], frames[b], pts[j], rot)[0]
+            rot = rot @ frames[b][:3, :3]
+        return out
+
+    # -- variants (configuration auto) -------------------------------------------------------
+    def _rebuilt(self, specs, limits):
+        p0, free, bounds = self._base_args
+        return CellProblem(
+            self.robot,
+            self.tool,
+            p0,
+            free,
+            bounds,
+            specs,
+            angle_scale=self.angle_scale,
+            min_margin=self.min_margin,
+            smoothing=self.smoothing,
+            gradients=self.gradients,
+            fd_step=self.fd_step,
+            limits=limits,
+        )
+
+    def with_configurations(self, configurations):
+        """The same cell with station ``i`` in ``configurations[i]`` (0..7)."""
+        specs = [dataclasses.replace(st, configuration=int(c)) for st, c in zip(self.stations, configurations)]
+        return self._rebuilt(specs, self.limits)
+
+    def solo(self, i, configuration):
+        """Station ``i`` alone in ``configuration``: the base, the stations it is
+        ``relative_to`` (their blocks, none of their poses) and its own poses; its own
+        constraints (no separation)."""
+        chain = [b - 1 for b in self.layout.chains[i]]
+        specs, remap = [], {}
+        for j in chain:
+            st = self.stations[j]
+            parent = None if st.parent is None else remap[st.parent]
+            slots = st.slot2station if j == i else st.slot2station[:0]
+            conf = configuration if j == i else st.configuration
+            specs.append(dataclasses.replace(st, slot2station=slots, parent=parent, configuration=int(conf)))
+            remap[j] = len(specs) - 1
+        return self._rebuilt(specs, None if self.limits is None else self.limits.subset(chain))
+
     def evaluate(self, x, smoothing=None, derivatives=True, reference=None):
         """Every station's poses in its configuration, stacked: ``(BranchResult, base2world)``."""
         if derivatives and self.gradients == "fd":
@@ -281,6 +357,8 @@ class CellProblem(Problem):
         tans = self.tangents(x, frames) if derivatives else None
         results = []
         for i, st in enumerate(self.stations):
+            if self.slices[i].stop == self.slices[i].start:
+                continue  # a station of a solo problem's chain: its block only
             F = world2base @ self.layout.station_frame(frames, i) @ self._flange2station[i]
             kw = {"dwcp": tans[i][0], "domega": tans[i][1]} if derivatives else {}
             ref = None if reference is None else reference[self.slices[i]]
@@ -288,54 +366,78 @@ class CellProblem(Problem):
         return _stack(results), B
 
     # -- exact checks ------------------------------------------------------------------------
+    def _exact_many(self, X, extra=0.0, margin=None):
+        """Per station ``(M, N_i)`` bool for candidates ``X`` ``(M, k)``: reachable, within the
+        limits, ``margin`` (default :meth:`joint_margins` with ``extra``) and the cell
+        constraints; and ``(results, limit slacks)`` for the reports."""
+        r = self.robot
+        m = self.joint_margins(extra) if margin is None else margin
+        X = np.atleast_2d(np.asarray(X, dtype=float))
+        M = X.shape[0]
+        parts = [b.frames(v) for b, v in zip(self.layout.blocks, self.layout.split(X))]
+        world2base = tf.invert(parts[0])
+        S = [self.layout.station_frame(parts, i) for i in range(len(self.stations))]
+        oks, results, wcps = [], [], []
+        for i, st in enumerate(self.stations):
+            n = self.slices[i].stop - self.slices[i].start
+            if n == 0:  # a station of a solo problem's chain: its block only
+                oks.append(np.ones((M, 0), dtype=bool))
+                results.append(None)
+                wcps.append(np.zeros((M, 0, 3)))
+                continue
+            F = (world2base @ S[i])[:, None] @ self._flange2station[i][None]
+            res = solve_branch(r, F.reshape(-1, 4, 4), st.configuration)
+            ok = (res.status != kin.OUT_OF_REACH) & r.within_limits(res.q)
+            ok &= (np.minimum(res.q - r.lower, r.upper - res.q) >= m).all(axis=-1)
+            oks.append(ok.reshape(M, n))
+            results.append(res)
+            wcps.append(np.einsum("mij,nj->mni", S[i][:, :3, :3], self._wcp_in_station[i]) + S[i][:, None, :3, 3])
+        slacks = None
+        if self.limits is not None:
+            cell_ok, slacks = self.limits.exact(r, parts[0], S, wcps, results)
+            oks = [a & b for a, b in zip(oks, cell_ok)]
+        return oks, (results, slacks)
+
+    def _exact_one(self, x):
+        """``(ok (N,), margin (N,), res)`` at ``x``: the exact check (``min_margin``, the cell
+        constraints) per pose, the worst joint margin per pose, the stacked transform."""
+        r = self.robot
+        oks, (results, _) = self._exact_many(np.asarray(x, dtype=float)[None], margin=np.full(6, -np.inf))
+        res = _stack([res for res in results if res is not None])
+        worst = r.worst_margin(res.q)[0]
+        reach = res.status != kin.OUT_OF_REACH
+        ok = np.concatenate([o[0] for o in oks]) & reach & r.within_limits(res.q) & (worst >= self.min_margin - 1e-9)
+        return ok, worst, res
+
     def exact(self, x):
         """As :func:`~cellplace.optimize.problem.exact_status`: ``(feasible, worst margin, v, q)``
-        over all poses, each station in its own configuration."""
-        res, _ = self.evaluate(x, derivatives=False)
-        r = self.robot
-        q = res.q
-        reach = res.status != kin.OUT_OF_REACH
-        margin = r.worst_margin(q)[0]
-        feasible = bool(np.all(reach) and np.all(r.within_limits(q)) and np.all(margin >= self.min_margin - 1e-9))
-        return feasible, float(margin.min()), res.v, q
+        over all poses, each station in its own configuration, the cell constraints included."""
+        ok, worst, res = self._exact_one(x)
+        return bool(ok.all()), float(worst.min()), res.v, res.q
 
     def pose_ok(self, x) -> np.ndarray:
         """Per pose ``(N,)``: feasible by the exact check (as :meth:`exact`), each station in its configuration."""
-        res, _ = self.evaluate(x, derivatives=False)
-        r = self.robot
-        margin = r.worst_margin(res.q)[0]
-        return (res.status != kin.OUT_OF_REACH) & r.within_limits(res.q) & (margin >= self.min_margin - 1e-9)
+        return self._exact_one(x)[0]
 
     def station_status(self, x):
         """Per station ``(feasible, worst margin (rad) over its reachable poses or None, n feasible, n)``."""
-        res, _ = self.evaluate(x, derivatives=False)
-        r = self.robot
+        ok, worst, res = self._exact_one(x)
         reach = res.status != kin.OUT_OF_REACH
-        margin = r.worst_margin(res.q)[0]
-        ok = reach & r.within_limits(res.q) & (margin >= self.min_margin - 1e-9)
         out = []
         for s in self.slices:
-            m = margin[s][reach[s]]
+            m = worst[s][reach[s]]
             out.append((bool(ok[s].all()), float(m.min()) if m.size else None, int(ok[s].sum()), int(ok[s].size)))
         return out
 
     def feasible_many(self, X, extra=0.0) -> np.ndarray:
         """Exact feasibility of candidates ``X`` ``(M, k)``: ``(M,)`` bool, batched per station."""
         X = np.atleast_2d(np.asarray(X, dtype=float))
-        r = self.robot
-        m = self.joint_margins(extra)
         out = np.ones(X.shape[0], dtype=bool)
         per_block = max(1, FEASIBLE_BLOCK // self.n_poses)
         for a in range(0, X.shape[0], per_block):
-            Xb = X[a : a + per_block]
-            parts = [b.frames(v) for b, v in zip(self.layout.blocks, self.layout.split(Xb))]
-            world2base = tf.invert(parts[0])
-            for i, st in enumerate(self.stations):
-                F = (world2base @ self.layout.station_frame(parts, i))[:, None] @ self._flange2station[i][None]
-                res = solve_branch(r, F.reshape(-1, 4, 4), st.configuration)
-                ok = (res.status != kin.OUT_OF_REACH) & r.within_limits(res.q)
-                ok &= (np.minimum(res.q - r.lower, r.upper - res.q) >= m).all(axis=-1)
-                out[a : a + per_block] &= ok.reshape(Xb.shape[0], -1).all(axis=1)
+            oks, _ = self._exact_many(X[a : a + per_block], extra)
+            for ok in oks:
+                out[a : a + per_block] &= ok.all(axis=1)
         return out
 
     def joint_margins(self, extra=0.0) -> np.ndarray:
@@ -354,6 +456,12 @@ class CellResult:
     station2world: list
     stations: list
     feasible: bool
+    #: per station its configuration (0..7) in the result (stacking order)
+    configurations: list = dataclasses.field(default_factory=list)
+    #: ``configuration: auto``: the :class:`ConfigurationChoice`, else None
+    choice: object = None
+    #: per station its placement tolerance (``cellplace.cell.station_tolerances``), if asked for
+    tolerances: list = dataclasses.field(default_factory=list)
 
 
 def optimize_cell(problem: CellProblem, solver="slsqp", objective="nearest", maxiter=200, progress=None) -> CellResult:
@@ -362,12 +470,163 @@ def optimize_cell(problem: CellProblem, solver="slsqp", objective="nearest", max
     reported for cells (``robust`` is refused)."""
     if objective == "robust":
         raise ValueError("the robust objective is not available for cells")
-    res = optimize(
-        problem, solver=solver, objective=objective, maxiter=maxiter, progress=progress, report_tolerance=False
-    )
+    kw = {"solver": solver, "objective": objective, "maxiter": maxiter, "progress": progress, "report_tolerance": False}
+    lim = problem.limits
+    if lim is not None and lim.has_design:
+        # a continuation, as the single-station fixed-point loop's: the design keys' rows
+        # (wrist, reach) on the virtual arm far outside the workspace can throw the
+        # feasibility phases off, so first the cell without them, then with them from there
+        plain = problem._rebuilt(
+            problem.stations, dataclasses.replace(lim, reach_margin=0.0, min_elbow=0.0, min_wrist=0.0)
+        )
+        first = optimize(plain, **kw)
+        res = _design_stage(problem, first, solver, objective, maxiter, progress) if first.feasible else first
+    else:
+        res = optimize(problem, **kw)
     base, stations = problem.frames_at(res.x)
     per = problem.station_status(res.x)
-    return CellResult(res, base, stations, per, all(p[0] for p in per))
+    configs = [st.configuration for st in problem.stations]
+    return CellResult(res, base, stations, per, all(p[0] for p in per), configs)
+
+
+def _design_stage(problem, first, solver, objective, maxiter, progress):
+    """The objective's phase with the design keys' rows from ``first`` (the cell's result
+    without them, feasible): the result record of both stages, decided by the exact check."""
+    import time
+
+    from . import objectives as objs
+    from . import result as rs
+    from .phases import Recorder, criterion_phase
+
+    t0 = time.perf_counter()
+    obj = objs.get(objective)
+    rec = Recorder(5 * maxiter, progress)
+    q_ref = problem.exact(first.x)[3]
+    ph, (feasible, worst, v, _) = criterion_phase(problem, obj, first.x, q_ref, solver, maxiter, rec)
+    x = problem.wrap_angles(ph.x)
+    feasible, worst, v, _ = problem.exact(x)
+    if not feasible:  # report the layout without the design keys (nearer the start, feasible but for them)
+        x = first.x
+        feasible, worst, v, _ = problem.exact(x)
+    if feasible:
+        status = rs.CONVERGED if ph.converged and not rec.exhausted else rs.NOT_CONVERGED
+    else:
+        status = rs.BUDGET_INFEASIBLE if rec.exhausted else rs.INFEASIBLE
+    phases = [dict(p, stage="without design keys") for p in first.phases] + [ph.as_dict()]
+    return dataclasses.replace(
+        first,
+        x=x,
+        params=problem.params(x),
+        frame=problem.box2world(x),
+        feasible=feasible,
+        success=status in rs.SUCCESS,
+        message=rs.STATUS[status],
+        nit=first.nit + rec.counter["nit"],
+        nfev=first.nfev + rec.counter["nfev"],
+        njev=first.njev + rec.counter["njev"],
+        fun=float(obj.value(problem, x, worst, v)),
+        distance=problem.distance(x),
+        min_margin=worst,
+        seconds=first.seconds + time.perf_counter() - t0,
+        phases=phases,
+        status=status,
+        phase_results=list(first.phase_results) + [ph],
+        verdict="feasible" if feasible else "not_found",
+        failing=int(np.count_nonzero(~problem.pose_ok(x))),
+    )
+
+
+#: the most combinations of the stations' plausible configurations tried one by one
+MAX_COMBINATIONS = 64
+
+
+@dataclasses.dataclass
+class ConfigurationChoice:
+    """How ``configuration: auto`` chose: ``auto`` per station (stacking order) whether it was
+    chosen; ``screened`` per auto station ``{configuration: (solo feasible, failing poses,
+    distance m)}`` (the station alone, base and its own variables free, the feasibility
+    phases); ``plausible`` per station the configurations combined (best solo first; a
+    fixed station its own); ``method`` ``"exhaustive"`` or ``"greedy"``; ``tried`` the
+    combinations optimised, in order, each ``(configurations, feasible, rank key)``."""
+
+    auto: list
+    screened: dict
+    plausible: list
+    method: str
+    tried: list
+
+
+def _cell_rank(out):
+    from .multistart import rank
+
+    return rank(out.result)
+
+
+def optimize_cell_auto(
+    problem: CellProblem, auto, solver="slsqp", objective="nearest", maxiter=200, progress=None, max_combinations=None
+) -> CellResult:
+    """``configuration: auto`` for the stations with ``auto[i]``: each station's eight
+    configurations screened alone (:meth:`CellProblem.solo`, the feasibility phases: a
+    configuration is plausible if the station alone can be made feasible in it; if none
+    can, the one with the fewest failing poses), then the cell optimised for every
+    combination of the plausible ones if there are at most ``max_combinations``
+    (:data:`MAX_COMBINATIONS`), else greedily: from every station's best solo
+    configuration, one pass over the auto stations (stacking order) trying each of its
+    plausible configurations with the others held, a change kept when the whole cell
+    ranks better (:func:`~cellplace.optimize.multistart.rank`: feasible first, then the
+    objective, then the worst margin; ties: the earlier combination). Deterministic."""
+    import itertools
+
+    limit = MAX_COMBINATIONS if max_combinations is None else int(max_combinations)
+    auto = [bool(a) for a in auto]
+    screened, plausible = {}, []
+    for i, st in enumerate(problem.stations):
+        if not auto[i]:
+            plausible.append([st.configuration])
+            continue
+        rows = {}
+        for c in range(8):
+            solo = problem.solo(i, c)
+            if solo.n_vars == 0:  # nothing moves it: the exact check at its frame decides
+                ok = solo.pose_ok(solo.start())
+                rows[c] = (bool(ok.all()), int((~ok).sum()), 0.0)
+                continue
+            r = optimize(solo, solver=solver, objective="feasibility", maxiter=maxiter, report_tolerance=False)
+            rows[c] = (bool(r.feasible), int(r.failing), float(r.distance))
+        screened[i] = rows
+        order = sorted(range(8), key=lambda c: (not rows[c][0], rows[c][1], round(rows[c][2], 9), c))
+        ok = [c for c in order if rows[c][0]]
+        plausible.append(ok if ok else order[:1])
+    tried = []
+
+    def run(configs):
+        out = optimize_cell(problem.with_configurations(configs), solver, objective, maxiter, progress)
+        tried.append((tuple(configs), bool(out.feasible), _cell_rank(out)))
+        return out
+
+    n_combos = int(np.prod([len(p) for p in plausible]))
+    best = None
+    if n_combos <= limit:
+        method = "exhaustive"
+        for combo in itertools.product(*plausible):
+            out = run(list(combo))
+            if best is None or _cell_rank(out) < _cell_rank(best):
+                best = out
+    else:
+        method = "greedy"
+        current = [p[0] for p in plausible]
+        best = run(current)
+        for i in range(len(plausible)):
+            if not auto[i]:
+                continue
+            for c in plausible[i][1:]:
+                trial = list(best.configurations)
+                trial[i] = c
+                out = run(trial)
+                if _cell_rank(out) < _cell_rank(best):
+                    best = out
+    best.choice = ConfigurationChoice(auto, screened, plausible, method, tried)
+    return best
 
 
 def free_indices(names) -> tuple:

@@ -29,7 +29,17 @@ from .constraints import _Constraint, _with_t
 #: the smooth rows ask this much more (m) than the exact check, so a solver's last digits pass it
 CELL_EPS = 1e-6
 
-__all__ = ["CELL_EPS", "CellLimits", "CellRows", "convex_polygon", "footprint_corners", "signed_distance"]
+__all__ = [
+    "CELL_EPS",
+    "CellLimits",
+    "CellRows",
+    "StationLimits",
+    "convex_polygon",
+    "exact_separation",
+    "footprint_corners",
+    "separation",
+    "signed_distance",
+]
 
 
 def convex_polygon(points):
@@ -257,3 +267,286 @@ class CellRows(_Constraint):
     def values(self, problem, res, x, epigraph=False):
         g, J = problem.cell.rows(problem, res, np.asarray(x, dtype=float)[: problem.n_vars])
         return g, _with_t(J, 0.0, epigraph)
+
+
+# --------------------------------------------------------------------------------------
+# cells of several stations (cellplace.optimize.cell): the same families per station, the
+# base free to move, the design keys, and the stations kept apart
+
+
+def _perp(e):
+    """``(..., 2)`` the right-hand normal ``(e_y, -e_x)`` (outward for a counter-clockwise edge)."""
+    return np.stack([e[..., 1], -e[..., 0]], axis=-1)
+
+
+def separation(A, B):
+    """The separating-axis gap of the convex hulls of ``A`` ``(n, 2)`` and ``B`` ``(m, 2)`` and
+    its gradients ``(n, 2)``, ``(m, 2)``.
+
+    ``gap = max over the hull edges of both (outward unit normal u, at vertex a) of
+    min_b u . (b - a)``: > 0 the hulls are disjoint and the gap is a lower bound of their
+    distance (equal to it unless the nearest features are two vertices), <= 0 they overlap
+    (minus the depth of the overlap). Piecewise smooth: the gradient of the active edge
+    and point (the envelope theorem), ``u = perp(e) / |e|`` differentiated through the
+    edge's ends."""
+    best = None
+    for P, Q, flip in ((A, B, False), (B, A, True)):
+        h = _hull(P)
+        if len(h) < 2:
+            continue
+        a = P[h]
+        e = P[np.roll(h, -1)] - a
+        L = np.maximum(np.linalg.norm(e, axis=1), 1e-300)
+        u = _perp(e) / L[:, None]
+        proj = np.einsum("ej,mj->em", u, Q) - np.einsum("ej,ej->e", u, a)[:, None]  # (E, m)
+        jq = np.argmin(proj, axis=1)
+        vals = proj[np.arange(len(h)), jq]
+        k = int(np.argmax(vals))
+        if best is None or vals[k] > best[0]:
+            best = (float(vals[k]), flip, h[k], h[(k + 1) % len(h)], int(jq[k]), a[k], e[k], L[k], u[k], Q[jq[k]])
+    gA, gB = np.zeros_like(A), np.zeros_like(B)
+    if best is None:  # both degenerate (a single point each): the distance of the points
+        d = B[0] - A[0]
+        n = float(np.hypot(*d))
+        gB[0], gA[0] = d / max(n, 1e-300), -d / max(n, 1e-300)
+        return n, gA, gB
+    gap, flip, i0, i1, jq, a, e, L, u, q = best
+    w = q - a
+    du_de_w = _perp_T(w) / L - e * float(u @ w) / L**2  # (du/de)^T w
+    gP, gQ = (gB, gA) if flip else (gA, gB)
+    gQ[jq] += u
+    gP[i0] += -u - du_de_w
+    gP[i1] += du_de_w
+    return gap, gA, gB
+
+
+def _perp_T(w):
+    """The transpose of :func:`_perp`'s matrix applied to ``w``: ``(-w_y, w_x)``."""
+    return np.array([-w[1], w[0]])
+
+
+def exact_separation(A, B):
+    """``(M,)`` exact distance of the convex hulls of ``A`` ``(M, n, 2)`` and ``B`` ``(M, m, 2)``,
+    <= 0 where they overlap (then minus a lower bound of the overlap depth). Disjoint iff
+    some direction separates them: the normals of every pair of points of either set
+    include the hull edges'; the distance of disjoint hulls is the smallest vertex-segment
+    distance (every pair of points, both ways). Vectorised over the M candidates."""
+    gaps = []
+    for P, Q in ((A, B), (B, A)):
+        n = P.shape[1]
+        i, j = np.triu_indices(n, 1)
+        e = P[:, j] - P[:, i]  # (M, E, 2)
+        L = np.linalg.norm(e, axis=-1)
+        u = _perp(e) / np.maximum(L, 1e-300)[..., None]
+        for s in (1.0, -1.0):
+            us = s * u
+            lo_q = np.einsum("mej,mqj->meq", us, Q).min(axis=2)
+            hi_p = np.einsum("mej,mpj->mep", us, P).max(axis=2)
+            gaps.append(np.where(L > 1e-12, lo_q - hi_p, -np.inf).max(axis=1))
+    sat = np.max(gaps, axis=0)
+    dist = []
+    for P, Q in ((A, B), (B, A)):
+        i, j = np.triu_indices(P.shape[1], 1)
+        d = _segment_distance(Q[:, :, None, :], P[:, None, i], P[:, None, j])  # (M, q, E)
+        dist.append(d.reshape(d.shape[0], -1).min(axis=1))
+    return np.where(sat > 0, np.minimum(*dist), sat)
+
+
+def _base_axes(p):
+    """World rotation axes of a, b, c of ``Trans Rz(a) Ry(b) Rx(c)`` with parameters ``p`` (6,)."""
+    ca, sa, cb, sb = np.cos(p[3]), np.sin(p[3]), np.cos(p[4]), np.sin(p[4])
+    return {3: np.array([0.0, 0.0, 1.0]), 4: np.array([-sa, ca, 0.0]), 5: np.array([ca * cb, sa * cb, -sb])}
+
+
+@dataclass(frozen=True, eq=False)
+class StationLimits:
+    """The cell constraints of a :class:`~cellplace.optimize.cell.CellProblem` (m, rad; None or 0
+    = not asked for): per station its footprint ``corners`` ``(8, 3)`` (station frame);
+    ``table``, ``keepout``, ``floor``/``clearance`` as :class:`CellLimits` (for every station,
+    axis 1 through the moving base); ``gap``: every pair in ``pairs`` (station indices) at
+    least this far apart (:func:`separation`); the design keys ``reach_margin``,
+    ``min_elbow``, ``min_wrist`` (as :class:`~cellplace.optimize.problem.Problem`'s) at every pose."""
+
+    corners: tuple
+    table: np.ndarray | None = None
+    keepout: float | None = None
+    floor: float | None = None
+    clearance: float = 0.0
+    gap: float | None = None
+    pairs: tuple = ()
+    reach_margin: float = 0.0
+    min_elbow: float = 0.0
+    min_wrist: float = 0.0
+    min_margin: float = 0.0
+
+    @property
+    def has_box(self):
+        return self.table is not None or self.keepout is not None
+
+    @property
+    def has_design(self):
+        return self.reach_margin > 0 or self.min_elbow > 0 or self.min_wrist > 0
+
+    @property
+    def active(self):
+        return self.has_box or self.floor is not None or self.has_design or (self.gap is not None and bool(self.pairs))
+
+    def subset(self, indices):
+        """The limits of the stations ``indices`` alone (no separation)."""
+        import dataclasses
+
+        return dataclasses.replace(self, corners=tuple(self.corners[i] for i in indices), pairs=())
+
+    def _design(self, robot):
+        from types import SimpleNamespace
+
+        return SimpleNamespace(
+            robot=robot,
+            min_margin=self.min_margin,
+            reach_margin=self.reach_margin,
+            min_elbow=self.min_elbow,
+            min_wrist=self.min_wrist,
+        )
+
+    def _table_normals(self):
+        return CellLimits(np.zeros((8, 3)), np.eye(4), table=self.table)._table_normals()
+
+    # -- exact ------------------------------------------------------------------------------
+    def exact(self, robot, B, S, wcp, res):
+        """Per station ``(M, N_i)`` bool: every constraint holds (to 1e-9) for base frames ``B``
+        ``(M, 4, 4)``, station frames ``S[i]`` ``(M, 4, 4)``, the world WCPs ``wcp[i]``
+        ``(M, N_i, 3)`` and the stations' exact transforms ``res[i]`` (M x N_i poses); and a
+        dict of the slacks (m, rad): ``table``, ``keepout``, ``elbow``, ``wcp``, ``design`` per
+        station, ``separation`` per pair ``(M,)``."""
+        M = B.shape[0]
+        ok = [np.ones((M, w.shape[1]), dtype=bool) for w in wcp]
+        slacks = {k: [None] * len(S) for k in ("table", "keepout", "elbow", "wcp", "design")}
+        P = [np.einsum("mij,nj->mni", S[i][:, :3, :3], c) + S[i][:, None, :3, 3] for i, c in enumerate(self.corners)]
+        for i in range(len(S)):
+            n = wcp[i].shape[1]
+            if n == 0:
+                continue
+            if self.table is not None:
+                nrm, h = self._table_normals()
+                s = (np.einsum("ej,mnj->mne", nrm, P[i][..., :2]) - h).min(axis=(1, 2))
+                slacks["table"][i] = s
+                ok[i] &= (s >= -1e-9)[:, None]
+            if self.keepout is not None:
+                s = _exact_clearance(B[:, None, :2, 3], P[i][..., :2]) - self.keepout
+                slacks["keepout"][i] = s
+                ok[i] &= (s >= -1e-9)[:, None]
+            if self.floor is not None:
+                theta = res[i].theta.reshape(M, n, 6)
+                pe = link_frames(robot, theta)[..., 2, :3, 3]  # (M, n, 3) base frame
+                ze = np.einsum("mj,mnj->mn", B[:, 2, :3], pe) + B[:, None, 2, 3]
+                se = ze - self.floor - self.clearance
+                sw = wcp[i][..., 2] - self.floor - self.clearance
+                slacks["elbow"][i], slacks["wcp"][i] = se, sw
+                ok[i] &= (se >= -1e-9) & (sw >= -1e-9)
+            if self.has_design:
+                from .tolerance import pose_slacks
+
+                s = pose_slacks(self._design(robot), res[i])[:, 7:].min(axis=1).reshape(M, n)
+                slacks["design"][i] = s
+                ok[i] &= s >= 0
+        slacks["separation"] = {}
+        if self.gap is not None:
+            for i, j in self.pairs:
+                if ok[i].shape[1] == 0 or ok[j].shape[1] == 0:
+                    continue
+                d = exact_separation(P[i][..., :2], P[j][..., :2])
+                slacks["separation"][(i, j)] = d - self.gap
+                bad = (d < self.gap - 1e-9)[:, None]
+                ok[i] &= ~bad
+                ok[j] &= ~bad
+        return ok, slacks
+
+    # -- smooth rows ------------------------------------------------------------------------
+    def rows(self, problem, res, x):
+        """``g (R,)`` (>= 0 feasible, units of the robot's reach; sines for ``min_wrist``) and
+        the Jacobian ``(R, k)`` through the base and station variables."""
+        robot = problem.robot
+        reach = max(robot.reach, 1e-3)
+        k = problem.n_vars
+        frames = problem.layout.block_frames(x)
+        B = frames[0]
+        base_block = problem.layout.blocks[0]
+        bp = base_block.params(problem.layout.split(x)[0])
+        axes = _base_axes(bp)
+        bsl = problem.layout.slices[0]
+        gs, js = [], []
+        P, dP = [], []
+        for i, c in enumerate(self.corners):
+            S = problem.layout.station_frame(frames, i)
+            P.append(c @ S[:3, :3].T + S[:3, 3])
+            dP.append(problem.world_tangents(x, i, c, frames))  # (k, 8, 3)
+        for i, sl in enumerate(problem.slices):
+            if sl.stop == sl.start:
+                continue
+            if self.table is not None:
+                n, h = self._table_normals()
+                gs.append((P[i][:, :2] @ n.T - h - CELL_EPS).ravel() / reach)
+                js.append(np.einsum("knj,ej->kne", dP[i][..., :2], n).reshape(k, -1).T / reach)
+            if self.keepout is not None:
+                d, grad = signed_distance(B[:2, 3], P[i][:, :2])
+                J = np.einsum("nj,knj->k", grad, dP[i][..., :2])
+                dc = -grad.sum(axis=0)  # d is invariant under moving axis and hull together
+                for col, kk in zip(range(bsl.start, bsl.stop), base_block.free):
+                    if kk < 2:
+                        J[col] += dc[kk]
+                gs.append(np.array([(d - self.keepout - CELL_EPS) / reach]))
+                js.append(J[None] / reach)
+        if self.floor is not None:
+            fd = link_frames(robot, res.theta)  # (N, 8, 4, 4) base frame
+            pe = fd[:, 2, :3, 3]
+            z_row = B[2, :3]
+            ze = pe @ z_row + B[2, 3]
+            dq = res.dq if res.dq is not None else np.zeros((k,) + res.q.shape)
+            dth = dq @ robot.joint_map.T
+            dze = np.zeros((k, pe.shape[0]))
+            for j in (0, 1):
+                vj = np.cross(fd[:, j, :3, 2], pe - fd[:, j, :3, 3]) @ z_row
+                dze += vj[None] * dth[..., j]
+            world = pe @ B[:3, :3].T + B[:3, 3]
+            for col, kk in zip(range(bsl.start, bsl.stop), base_block.free):
+                if kk < 3:
+                    dze[col] += 1.0 if kk == 2 else 0.0
+                else:
+                    dze[col] += np.cross(axes[kk], world - B[:3, 3])[:, 2]
+            gs.append((ze - self.floor - self.clearance - CELL_EPS) / reach)
+            js.append(dze.T / reach)
+            for i, sl in enumerate(problem.slices):
+                if sl.stop == sl.start:
+                    continue
+                S = problem.layout.station_frame(frames, i)
+                w = problem._wcp_in_station[i] @ S[:3, :3].T + S[:3, 3]
+                dw = problem.world_tangents(x, i, problem._wcp_in_station[i], frames)
+                gs.append((w[:, 2] - self.floor - self.clearance - CELL_EPS) / reach)
+                js.append(dw[..., 2].T / reach)
+        if self.gap is not None:
+            for i, j in self.pairs:
+                if (
+                    problem.slices[i].stop == problem.slices[i].start
+                    or problem.slices[j].stop == problem.slices[j].start
+                ):
+                    continue
+                s, gA, gB = separation(P[i][:, :2], P[j][:, :2])
+                J = np.einsum("nj,knj->k", gA, dP[i][..., :2]) + np.einsum("nj,knj->k", gB, dP[j][..., :2])
+                gs.append(np.array([(s - self.gap - CELL_EPS) / reach]))
+                js.append(J[None] / reach)
+        if self.has_design:
+            from .tolerance import DESIGN_EPS, _dr, _dsin5, workspace_radii
+
+            shim = self._design(robot)
+            if self.reach_margin > 0 or self.min_elbow > 0:
+                r_hi, r_lo = workspace_radii(shim)
+                r, dr = _dr(shim, res)
+                gs += [(r_hi - r) / reach, (r - r_lo) / reach]
+                js += [-dr.T / reach, dr.T / reach]
+            if self.min_wrist > 0:
+                sg = np.sign(res.sin_q5)
+                gs.append(np.abs(res.sin_q5) - np.sin(self.min_wrist + DESIGN_EPS))
+                js.append((sg[None] * _dsin5(shim, res)).T)
+        if not gs:
+            return np.zeros(0), np.zeros((0, k))
+        return np.concatenate(gs), np.vstack(js)

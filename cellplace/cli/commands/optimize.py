@@ -243,6 +243,7 @@ def _optimize_cell(cell, out_dir, config, solver, objective, as_json):
         base_line,
         cell_optimize_document,
         check_cell,
+        check_result,
         optimize_cell_job,
         refuse_options,
         station_line,
@@ -258,7 +259,7 @@ def _optimize_cell(cell, out_dir, config, solver, objective, as_json):
     with render.Progress(render.stderr_is_terminal()) as progress:
         out = optimize_cell_job(cell, solver=solver, objective=objective, progress=progress.callback)
     before = check_cell(cell)
-    after = check_cell(cell, out.base2world, out.station2world)
+    after = check_result(cell, out)  # the chosen configurations (auto), the tolerances
     written = write_cell_outputs(make_out_dir(out_dir), cell, out, before, after) if out_dir else []
     r = out.result
     if as_json:
