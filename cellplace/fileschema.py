@@ -253,7 +253,11 @@ _VARIABLE_LIST = {"type": "array", "items": {"enum": list(VARIABLES)}, "minItems
 #: one station of a cell job (cellplace/cell.py): a job's box, grasp, operations, configuration, frame
 STATION = _object(
     {
-        **{k: JOB["properties"][k] for k in ("name", "description", "box", "tcp2slot", "operations", "configuration")},
+        **{k: JOB["properties"][k] for k in ("name", "description", "box", "tcp2slot", "operations")},
+        "configuration": {
+            "anyOf": [JOB["properties"]["configuration"], {"const": "auto"}],
+            "description": "0..7, a name, or auto (chosen by the optimiser)",
+        },
         "frame": JOB_FRAME,
         "optimize": _object({"variables": _VARIABLE_LIST, "bounds": _object({v: _BOUND for v in VARIABLES})}),
         "relative_to": {"type": "string", "description": "the station this one is fixed to (frame = offset)"},
@@ -273,8 +277,26 @@ CELL = _object(
         ),
         "optimize": _object(
             {
-                k: OPTIMIZE["properties"][k]
-                for k in ("objective", "solver", "smoothing", "angle_scale", "min_margin", "max_iterations")
+                **{
+                    k: OPTIMIZE["properties"][k]
+                    for k in (
+                        "objective",
+                        "solver",
+                        "smoothing",
+                        "angle_scale",
+                        "min_margin",
+                        "max_iterations",
+                        "table",
+                        "keepout",
+                        "floor",
+                        "footprint_margin",
+                        "reach_margin",
+                        "min_elbow",
+                        "min_wrist",
+                        "tolerance",
+                    )
+                },
+                "station_gap": _number(minimum=0, description="every two stations' footprints at least this far apart"),
             }
         ),
         "order": {"type": "array", "items": {"type": "string"}, "uniqueItems": True},

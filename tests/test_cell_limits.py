@@ -328,3 +328,42 @@ def test_bad_cell_constraint_keys(top, key, message):
     with pytest.raises(InputError) as err:
         _cell(text)
     assert err.value.key == key and message in err.value.message
+
+
+def test_cli_reports_auto_gap_and_tolerance_per_station(tmp_path):
+    import json
+
+    from click.testing import CliRunner
+
+    from cellplace.cli import cli
+
+    text = HEAD + AUTO.replace(
+        "base2world: {xyz: [0, 0, 0]}\n",
+        "base2world: {xyz: [0, 0, 0]}\noptimize: {station_gap: 20, tolerance: {xyz: [1, 1, 1]}}\n",
+    )
+    path = tmp_path / "auto.yaml"
+    path.write_text(text)
+    runner = CliRunner()
+    res = runner.invoke(cli, ["optimize", str(path), "--json", "--out", str(tmp_path / "out")])
+    doc = json.loads(res.output)
+    assert res.exit_code == (0 if doc["feasible"] else 1)
+    behind = next(s for s in doc["stations"] if s["name"] == "behind")
+    assert behind["configuration_auto"] and behind["configuration"] in behind["configuration_choice"]["plausible"]
+    assert doc["configuration_search"]["method"] == "exhaustive"
+    assert doc["station_gap_mm"] == 20 and doc["separation"][0]["ok"]
+    assert all("requested" in s["tolerance"] for s in doc["stations"])
+    assert doc["tolerance_held"] == all(s["tolerance"]["requested"]["held"] for s in doc["stations"])
+    text_out = runner.invoke(cli, ["optimize", str(path)]).output
+    assert "chosen by auto" in text_out and "holds ±" in text_out
+    # the written result.yaml checks the same
+    again = runner.invoke(cli, ["check", str(tmp_path / "out" / "result.yaml"), "--json"])
+    assert json.loads(again.output)["stations"][1]["configuration"] == behind["configuration"]
+
+
+def test_tool_axis_in_a_station_is_refused_in_one_line(runner=None):
+    text = AUTO.replace(
+        "    configuration: auto\n", "    configuration: auto\n    operations: [{name: pick, tool_axis: free}]\n"
+    )
+    with pytest.raises(InputError) as err:
+        _cell(text)
+    assert "tool_axis is not supported in a cell" in err.value.message and err.value.key.endswith("tool_axis")
