@@ -33,6 +33,7 @@ from .job import (
     VARIABLES,
     Job,
     OptimizeSpec,
+    _check_tool_axis,
     _plain,
     _read_box,
     _read_configuration,
@@ -249,9 +250,8 @@ def cell_from_data(data, file="<job>", job_dir=None):
         tcp2slot = read_frame(entry["tcp2slot"], **units)
         op_names, op_tcp2slot, op_tool_axis = _read_operations(entry.get("operations"), tcp2slot, **units)
         for k, axis in enumerate(op_tool_axis):
-            if axis is not None:  # the cell optimiser has no closed-form q6 step (optimize/cell.py)
-                key = entry["operations"].list()[k]["tool_axis"]
-                raise key.error("tool_axis is not supported in a cell's stations yet; use it in a single-station job")
+            if axis is not None:  # closed form only (q6), as in a job: the TCP on the flange axis
+                _check_tool_axis(entry["operations"].list()[k]["tool_axis"], robot, tool)
         cf = entry.get("configuration")
         auto = isinstance(cf.value, str) and cf.value.strip().lower() == "auto"
         configuration = 0 if auto else _read_configuration(cf)
@@ -299,6 +299,7 @@ def cell_from_data(data, file="<job>", job_dir=None):
             operation=np.tile(np.arange(n_ops), position2box.shape[0]),
             optimize=dataclasses.replace(spec, variables=variables, bounds=bounds),
             data=entry.value,
+            op_tool_axis=op_tool_axis,
         )
         stations.append(Station(name, job, parent, frame if parent is not None else None, auto))
     total = sum(st.job.n_poses for st in stations)
@@ -448,6 +449,7 @@ def cell_problem(cell, configurations=None):
     """The :class:`~cellplace.optimize.cell.CellProblem` of a cell (stations in stacking order),
     station ``i`` in ``configurations[i]`` if given (else its own; 0 for ``auto``)."""
     from .optimize.cell import CellProblem, StationSpec, free_indices
+    from .optimize.toolaxis import ToolAxis
 
     specs = []
     for k, s in enumerate(cell.stations):
@@ -463,6 +465,7 @@ def cell_problem(cell, configurations=None):
                 free_indices(spec.variables),
                 spec.bounds_array(),
                 parent,
+                ToolAxis.for_job(s.job),
             )
         )
     spec = cell.optimize

@@ -19,6 +19,7 @@ from cellplace.cell import (
     cell_yaml,
     check_cell,
     check_result,
+    load_cell,
     optimize_cell_job,
     parse_cell,
 )
@@ -360,10 +361,57 @@ def test_cli_reports_auto_gap_and_tolerance_per_station(tmp_path):
     assert json.loads(again.output)["stations"][1]["configuration"] == behind["configuration"]
 
 
-def test_tool_axis_in_a_station_is_refused_in_one_line(runner=None):
+TIGHT_CELL = """\
+robot: tight.yaml
+base2world: {{xyz: [0, 0, 0]}}
+stations:
+  - name: plate
+    box: {{layout: grid, counts: [3, 4], spacing: [50, 50]}}
+    tcp2slot: {{abc: [0, 180, 0]}}
+    {operations}
+    frame: {{xyz: [350, -125, 0], abc: [70, 0, 0]}}
+    optimize:
+      variables: [x, y, z, a]
+      bounds: {{x: [-1500, 1500], y: [-1500, 1500], z: [-300, 300], a: [-180, 180]}}
+  - name: other
+    box: {{layout: grid, counts: [2, 2], spacing: [50, 50]}}
+    tcp2slot: {{abc: [0, 180, 0]}}
+    operations: [{{name: pick, tool_axis: free}}]
+    frame: {{xyz: [300, 300, 0], abc: [-20, 0, 0]}}
+    optimize: {{variables: [x, y]}}
+"""
+
+
+def test_tool_axis_in_a_cell_station_in_closed_form(write_file):
+    """A robot with joint 6 limited to +-20 deg (the single-station tool_axis test's): without
+    the key the plate is infeasible by joint 6 at its start; with ``tool_axis: free`` it is
+    feasible there, and the cell optimises to a layout the exact check (cellplace.check,
+    which turns q6 by the same rule) accepts, the optimiser's joints equal to the check's."""
+    from conftest import weiss_with_limits
+
+    write_file("tight.yaml", weiss_with_limits([-180] * 5 + [-20], [180] * 5 + [20]))
+    plain = load_cell(write_file("a.yaml", TIGHT_CELL.format(operations="")))
+    free = load_cell(write_file("b.yaml", TIGHT_CELL.format(operations="operations: [{name: g, tool_axis: free}]")))
+    assert not check_cell(plain).verified[0]  # joint 6 beyond its limits at the start frames
+    assert check_cell(free).verified[0]  # the same frames with q6 turned in closed form
+    problem = cell_problem(free)
+    assert problem.stations[0].tool_axis is not None and problem.stations[1].tool_axis is not None
+    out = optimize_cell_job(free, tolerance=False)
+    assert out.feasible
+    checked = check_cell(free, out.base2world, out.station2world, out.configurations)
+    assert checked.feasible
+    for r in checked.results:
+        assert r.tool_axis is not None and (np.abs(r.q[:, 5]) <= np.radians(20) + 1e-9).all()
+    # the optimiser's joints are the check's: q6 by the same closed-form rule
+    res, _ = problem.evaluate(out.result.x, derivatives=False)
+    q = np.concatenate([r.q for r in checked.results])
+    np.testing.assert_allclose(res.q, q, atol=1e-7)
+
+
+def test_tool_axis_off_the_flange_axis_is_refused_in_one_line():
     text = AUTO.replace(
         "    configuration: auto\n", "    configuration: auto\n    operations: [{name: pick, tool_axis: free}]\n"
-    )
+    ).replace("tool: {xyz: [0, 0, 120]}", "tool: {xyz: [30, 0, 120]}")
     with pytest.raises(InputError) as err:
-        _cell(text)
-    assert "tool_axis is not supported in a cell" in err.value.message and err.value.key.endswith("tool_axis")
+        parse_cell(HEAD.replace("{xyz: [0, 0, 120]}", "{xyz: [30, 0, 120]}") + textwrap.dedent(text), file="c.yaml")
+    assert "tool_axis needs the TCP on the flange axis" in err.value.message and err.value.key.endswith("tool_axis")

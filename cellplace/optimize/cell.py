@@ -101,6 +101,8 @@ class StationSpec:
     free: tuple = ()
     bounds: np.ndarray | None = None
     parent: int | None = None
+    #: the operations' free rotation about the TCP z (:class:`~cellplace.optimize.toolaxis.ToolAxis`) or None
+    tool_axis: object = None
 
 
 class CellLayout(Layout):
@@ -362,7 +364,10 @@ class CellProblem(Problem):
             F = world2base @ self.layout.station_frame(frames, i) @ self._flange2station[i]
             kw = {"dwcp": tans[i][0], "domega": tans[i][1]} if derivatives else {}
             ref = None if reference is None else reference[self.slices[i]]
-            results.append(solve_branch(self.robot, F, st.configuration, smoothing=smoothing, reference=ref, **kw))
+            res = solve_branch(self.robot, F, st.configuration, smoothing=smoothing, reference=ref, **kw)
+            if st.tool_axis is not None:  # q6 in closed form (toolaxis.py), as Problem.post does
+                res.tool_axis = st.tool_axis.apply(res, ref)
+            results.append(res)
         return _stack(results), B
 
     # -- exact checks ------------------------------------------------------------------------
@@ -387,6 +392,8 @@ class CellProblem(Problem):
                 continue
             F = (world2base @ S[i])[:, None] @ self._flange2station[i][None]
             res = solve_branch(r, F.reshape(-1, 4, 4), st.configuration)
+            if st.tool_axis is not None:
+                res.tool_axis = st.tool_axis.apply(res)
             ok = (res.status != kin.OUT_OF_REACH) & r.within_limits(res.q)
             ok &= (np.minimum(res.q - r.lower, r.upper - res.q) >= m).all(axis=-1)
             oks.append(ok.reshape(M, n))
