@@ -480,6 +480,7 @@ def cell_problem(cell, configurations=None):
         min_margin=spec.min_margin,
         smoothing=spec.smoothing or None,
         limits=cell_limits(cell),
+        tolerance=spec.tolerance,
     )
 
 

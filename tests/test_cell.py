@@ -15,7 +15,7 @@ from cellplace.errors import InputError
 from cellplace.job import load_job, parse_job
 from cellplace.optimize import optimize_job
 
-CELLS = ["cell-3-stations.yaml", "cell-2-stations-fixed-base.yaml"]
+CELLS = ["cell-3-stations.yaml", "cell-2-stations-fixed-base.yaml", "cell-auto-keepout.yaml"]
 
 
 def _json(runner, *args):

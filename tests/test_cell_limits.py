@@ -415,3 +415,48 @@ def test_tool_axis_off_the_flange_axis_is_refused_in_one_line():
     with pytest.raises(InputError) as err:
         parse_cell(HEAD.replace("{xyz: [0, 0, 120]}", "{xyz: [30, 0, 120]}") + textwrap.dedent(text), file="c.yaml")
     assert "tool_axis needs the TCP on the flange axis" in err.value.message and err.value.key.endswith("tool_axis")
+
+
+TOLERANT = """\
+base:
+  frame: {xyz: [0, 0, 0]}
+  variables: [x, y]
+  bounds: {x: [-300, 300], y: [-300, 300]}
+optimize: {tolerance: {xyz: [2, 2, 2], abc: [0.2, 0.2, 0.2]}}
+stations:
+  - name: far
+    box: {layout: grid, counts: [3, 3], spacing: [50, 50]}
+    tcp2slot: {abc: [0, 180, 0]}
+    frame: {xyz: [650, -50, 0]}
+  - name: side
+    box: {layout: grid, counts: [3, 3], spacing: [50, 50]}
+    tcp2slot: {abc: [0, 180, 0]}
+    frame: {xyz: [100, 600, 0]}
+    optimize: {variables: [x, y]}
+"""
+
+
+def test_requested_tolerance_is_designed_for_and_verified_per_station():
+    """Both stations start out of reach; the plain nearest layout sits on the workspace edge
+    (holds ~0); with ``tolerance`` the optimiser keeps room and every station holds +-2 mm
+    / +-0.2 deg by the exact check at the corners and samples (outside the solver)."""
+    from cellplace.optimize.tolerance import check_tolerance
+
+    cell = _cell(TOLERANT)
+    plain = _cell(TOLERANT.replace("optimize: {tolerance: {xyz: [2, 2, 2], abc: [0.2, 0.2, 0.2]}}\n", ""))
+    a = optimize_cell_job(plain)
+    assert a.feasible and all(t["held"].held < 1e-3 for t in a.tolerances)
+    out = optimize_cell_job(cell)
+    assert out.feasible and out.result.tolerant
+    checked = check_result(cell, out)
+    assert checked.feasible and checked.tolerance_held
+    delta = cell.optimize.tolerance
+    from cellplace.cell import station_job
+    from cellplace.optimize import problem_from_job
+
+    for i in range(2):  # once more, by hand: the station's job at the result, 200 seeded samples
+        job = station_job(cell, i, out.base2world, out.station2world[i], out.configurations[i])
+        problem = problem_from_job(job)
+        assert check_tolerance(problem, problem.start(), delta, samples=200, seed=3).held
+        assert checked.tolerances[i]["held"].held >= 2e-3
+    assert out.result.distance > a.result.distance  # room costs distance

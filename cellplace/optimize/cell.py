@@ -170,6 +170,7 @@ class CellProblem(Problem):
         gradients: str = "analytic",
         fd_step: float = 1e-6,
         limits=None,
+        tolerance=None,
     ):
         if not stations:
             raise ValueError("a cell needs at least one station")
@@ -189,6 +190,9 @@ class CellProblem(Problem):
         #: the cell constraints (:class:`~cellplace.optimize.keepout.StationLimits`) or None
         self.limits = limits if limits is not None and limits.active else None
         self.cell = self.limits  # the phases add CellRows, which call self.cell.rows(...)
+        #: ``(6,)`` (m, rad) or None: the frame error every station must survive, each station's
+        #: frame moved alone (:func:`_tolerance_stage`; ``self.tolerance`` stays None, see above)
+        self.station_tolerance = None if tolerance is None else np.asarray(tolerance, dtype=float).reshape(6)
         self._base_args = (np.asarray(base_p0, dtype=float), tuple(int(i) for i in base_free), base_bounds)
         base_free = tuple(int(i) for i in base_free)
         base = BasePose(base_p0, base_free, np.reshape(base_bounds, (len(base_free), 2)), angle_scale)
@@ -309,6 +313,27 @@ class CellProblem(Problem):
             rot = rot @ frames[b][:3, :3]
         return out
 
+    def station_problem(self, x, i):
+        """Station ``i`` at ``x`` as a single-station :class:`Problem` (its absolute frame the
+        box, its variables none, the base at ``x``'s): for the tolerance's allowances and checks."""
+        base, frames = self.frames_at(x)
+        st = self.stations[i]
+        xyz, abc = tf.xyzabc_from_frame(frames[i])
+        return Problem(
+            robot=self.robot,
+            tool=self.tool,
+            base2world=base,
+            slot2box=st.slot2station,
+            configuration=st.configuration,
+            p0=np.concatenate([xyz, abc]),
+            var=(),
+            bounds=np.zeros((0, 2)),
+            angle_scale=self.angle_scale,
+            min_margin=self.min_margin,
+            smoothing=self.smoothing,
+            tool_axis=st.tool_axis,
+        )
+
     # -- variants (configuration auto) -------------------------------------------------------
     def _rebuilt(self, specs, limits):
         p0, free, bounds = self._base_args
@@ -325,6 +350,7 @@ class CellProblem(Problem):
             gradients=self.gradients,
             fd_step=self.fd_step,
             limits=limits,
+            tolerance=self.station_tolerance,
         )
 
     def with_configurations(self, configurations):
@@ -332,10 +358,11 @@ class CellProblem(Problem):
         specs = [dataclasses.replace(st, configuration=int(c)) for st, c in zip(self.stations, configurations)]
         return self._rebuilt(specs, self.limits)
 
-    def solo(self, i, configuration):
+    def solo(self, i, configuration, design=False):
         """Station ``i`` alone in ``configuration``: the base, the stations it is
         ``relative_to`` (their blocks, none of their poses) and its own poses; its own
-        constraints (no separation)."""
+        constraints (no separation; the design keys only with ``design``: their rows need
+        the continuation of :func:`optimize_cell`, which a screening does not run)."""
         chain = [b - 1 for b in self.layout.chains[i]]
         specs, remap = [], {}
         for j in chain:
@@ -345,7 +372,10 @@ class CellProblem(Problem):
             conf = configuration if j == i else st.configuration
             specs.append(dataclasses.replace(st, slot2station=slots, parent=parent, configuration=int(conf)))
             remap[j] = len(specs) - 1
-        return self._rebuilt(specs, None if self.limits is None else self.limits.subset(chain))
+        limits = None if self.limits is None else self.limits.subset(chain)
+        if limits is not None and not design:
+            limits = dataclasses.replace(limits, reach_margin=0.0, min_elbow=0.0, min_wrist=0.0)
+        return self._rebuilt(specs, limits)
 
     def evaluate(self, x, smoothing=None, derivatives=True, reference=None):
         """Every station's poses in its configuration, stacked: ``(BranchResult, base2world)``."""
@@ -490,6 +520,8 @@ def optimize_cell(problem: CellProblem, solver="slsqp", objective="nearest", max
         res = _design_stage(problem, first, solver, objective, maxiter, progress) if first.feasible else first
     else:
         res = optimize(problem, **kw)
+    if problem.station_tolerance is not None and res.feasible:
+        res = _tolerance_stage(problem, res, solver, objective, maxiter, progress)
     base, stations = problem.frames_at(res.x)
     per = problem.station_status(res.x)
     configs = [st.configuration for st in problem.stations]
@@ -543,6 +575,108 @@ def _design_stage(problem, first, solver, objective, maxiter, progress):
     )
 
 
+def _stacked_allowances(problem, x, delta, q_ref, second=None):
+    """Per station :func:`~cellplace.optimize.tolerance.allowances` of its own frame error
+    (:meth:`CellProblem.station_problem`), stacked over the poses; ``second`` the list of
+    per-station records whose second-order parts are reused. Returns ``(stacked, parts)``."""
+    from .tolerance import Allowances, allowances
+
+    parts = []
+    for i, sl in enumerate(problem.slices):
+        ref = None if q_ref is None else q_ref[sl]
+        prev = None if second is None else second[i]
+        parts.append(allowances(problem.station_problem(x, i), np.zeros(0), delta, ref, prev))
+    fields = [f.name for f in dataclasses.fields(Allowances)]
+    return Allowances(**{f: np.concatenate([getattr(p, f) for p in parts]) for f in fields}), parts
+
+
+def tolerance_checks(problem, x, delta):
+    """Per station the exact check of ``delta`` (:func:`~cellplace.optimize.tolerance.check_tolerance`)
+    at ``x``, its frame moved alone."""
+    from .tolerance import check_tolerance
+
+    return [check_tolerance(problem.station_problem(x, i), np.zeros(0), delta) for i in range(len(problem.stations))]
+
+
+def _tolerance_stage(problem, first, solver, objective, maxiter, progress):
+    """The objective's phase with room for ``problem.station_tolerance`` at every station, as a
+    job's (:mod:`cellplace.optimize.fixedpoint`): the allowances of each station's own frame
+    error held fixed in one solve and recomputed at its end until the layout moves less than
+    :data:`~cellplace.optimize.fixedpoint.FP_STEP`, then the exact check per station at the
+    corners and samples of the error; if one fails, the second-order part is doubled and the
+    loop runs again (:data:`~cellplace.optimize.fixedpoint.TIGHTEN` attempts). The last
+    exactly feasible layout is kept (``first`` if none); ``tolerance_check`` of the result
+    says whether every station holds the error."""
+    import time
+
+    from . import objectives as objs
+    from . import result as rs
+    from .fixedpoint import FP_ROUNDS, FP_STEP, TIGHTEN
+    from .phases import Recorder, criterion_phase
+    from .tolerance import ToleranceCheck, TolerantMargins
+
+    t0 = time.perf_counter()
+    delta = problem.station_tolerance
+    obj = objs.get(objective)
+    rec = Recorder(5 * maxiter, progress)
+    x, q_ref = first.x, problem.exact(first.x)[3]
+    phases, factor, checks = [], 1.0, tolerance_checks(problem, first.x, delta)
+    best_x, converged = first.x, bool(first.success)
+    for _attempt in range(TIGHTEN):
+        if all(c.held for c in checks) or rec.exhausted:
+            break
+        second = None
+        for _rnd in range(FP_ROUNDS):
+            allow, second = _stacked_allowances(problem, x, delta, q_ref, second)
+            ph, exact = criterion_phase(
+                problem, obj, x, q_ref, solver, maxiter, rec, extra=[TolerantMargins(allow, factor)]
+            )
+            phases.append(ph)
+            if not exact[0]:
+                break
+            step = float(np.sqrt(np.sum(((ph.x - x) * problem.weights) ** 2)))
+            x, q_ref = ph.x, exact[3]
+            best_x, converged = x.copy(), ph.converged
+            if step < FP_STEP or rec.exhausted:
+                break
+        checks = tolerance_checks(problem, best_x, delta)
+        factor *= 2.0
+        x, q_ref = best_x, problem.exact(best_x)[3]
+    x = problem.wrap_angles(best_x)
+    feasible, worst, v, _ = problem.exact(x)
+    if feasible:
+        status = rs.CONVERGED if converged and not rec.exhausted else (rs.BUDGET if rec.exhausted else rs.NOT_CONVERGED)
+    else:  # cannot happen (best_x passed the exact check), kept honest
+        status = rs.INFEASIBLE
+    checks = tolerance_checks(problem, x, delta)
+    held = all(c.held for c in checks)
+    failure = next((c.failure for c in checks if not c.held), None)
+    n_frames = sum(c.n_frames for c in checks)
+    return dataclasses.replace(
+        first,
+        x=x,
+        params=problem.params(x),
+        frame=problem.box2world(x),
+        feasible=feasible,
+        success=status in rs.SUCCESS,
+        message=rs.STATUS[status],
+        nit=first.nit + rec.counter["nit"],
+        nfev=first.nfev + rec.counter["nfev"],
+        njev=first.njev + rec.counter["njev"],
+        fun=float(obj.value(problem, x, worst, v)),
+        distance=problem.distance(x),
+        min_margin=worst,
+        seconds=first.seconds + time.perf_counter() - t0,
+        phases=list(first.phases) + [dict(p.as_dict(), stage="tolerance") for p in phases],
+        status=status,
+        phase_results=list(first.phase_results) + phases,
+        verdict="feasible" if feasible else "not_found",
+        failing=int(np.count_nonzero(~problem.pose_ok(x))),
+        tolerance_requested=delta.copy(),
+        tolerance_check=ToleranceCheck(held, n_frames, failure),
+    )
+
+
 #: the most combinations of the stations' plausible configurations tried one by one
 MAX_COMBINATIONS = 64
 
@@ -573,8 +707,9 @@ def optimize_cell_auto(
     problem: CellProblem, auto, solver="slsqp", objective="nearest", maxiter=200, progress=None, max_combinations=None
 ) -> CellResult:
     """``configuration: auto`` for the stations with ``auto[i]``: each station's eight
-    configurations screened alone (:meth:`CellProblem.solo`, the feasibility phases: a
-    configuration is plausible if the station alone can be made feasible in it; if none
+    configurations screened alone (:meth:`CellProblem.solo`, the feasibility phases, the
+    table, keep-out and floor but not the design keys: a configuration is plausible if the
+    station alone can be made feasible in it; if none
     can, the one with the fewest failing poses), then the cell optimised for every
     combination of the plausible ones if there are at most ``max_combinations``
     (:data:`MAX_COMBINATIONS`), else greedily: from every station's best solo
