@@ -254,7 +254,10 @@ def cell_from_data(data, file="<job>", job_dir=None):
                 _check_tool_axis(entry["operations"].list()[k]["tool_axis"], robot, tool)
         cf = entry.get("configuration")
         auto = isinstance(cf.value, str) and cf.value.strip().lower() == "auto"
-        configuration = 0 if auto else _read_configuration(cf)
+        try:
+            configuration = 0 if auto else _read_configuration(cf)
+        except InputError as err:
+            raise cf.error(f"{err.message}; or auto (chosen by the optimiser)") from None
         frame = read_frame(entry["frame"], **units)
         parent = None
         if entry.has("relative_to"):

@@ -460,3 +460,15 @@ def test_requested_tolerance_is_designed_for_and_verified_per_station():
         assert check_tolerance(problem, problem.start(), delta, samples=200, seed=3).held
         assert checked.tolerances[i]["held"].held >= 2e-3
     assert out.result.distance > a.result.distance  # room costs distance
+
+
+def test_bad_station_configuration_names_auto_too(runner, tmp_path):
+    from cellplace.cli import cli
+
+    path = tmp_path / "bad.yaml"
+    path.write_text(HEAD + AUTO.replace("configuration: auto", "configuration: automatic"))
+    res = runner.invoke(cli, ["optimize", str(path)])
+    assert res.exit_code == 2
+    lines = res.output.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("Error: ") and "stations[1].configuration" in lines[0]
+    assert "or auto" in lines[0] and "Traceback" not in res.output
