@@ -9,6 +9,12 @@ world and frees x, y, z, a, b, c of it; the cell-level ``optimize:`` holds what 
 (objective, solver, smoothing, angle_scale, min_margin, max_iterations). ``order:`` lists
 the station names in visiting order (station by station); tables, JSON and files follow it.
 
+A station's ``configuration`` may be ``auto`` (chosen by the optimiser,
+:func:`~cellplace.optimize.cell.optimize_cell_auto`); the cell-level ``optimize:`` also takes
+the constraints ``table``, ``keepout``, ``floor``, ``footprint_margin``, ``station_gap``,
+the design keys and ``tolerance`` (every station; :func:`cell_limits`,
+:func:`station_tolerances`).
+
 A file without ``stations:`` is a classic job (:func:`cellplace.job.load_job`), unchanged.
 Each station is also a :class:`~cellplace.job.Job` (``Station.job``, its base the cell's
 start base), so :func:`cellplace.check.check` checks it as it checks a job.
@@ -250,8 +256,16 @@ def cell_from_data(data, file="<job>", job_dir=None):
         tcp2slot = read_frame(entry["tcp2slot"], **units)
         op_names, op_tcp2slot, op_tool_axis = _read_operations(entry.get("operations"), tcp2slot, **units)
         for k, axis in enumerate(op_tool_axis):
-            if axis is not None:  # closed form only (q6), as in a job: the TCP on the flange axis
-                _check_tool_axis(entry["operations"].list()[k]["tool_axis"], robot, tool)
+            if axis is not None:  # closed form only (q6): the TCP on the flange axis
+                from .optimize.toolaxis import on_flange_axis, q6_rate
+
+                key = entry["operations"].list()[k]["tool_axis"]
+                _check_tool_axis(key, robot, tool)
+                if not on_flange_axis(tool) or q6_rate(robot) is None:  # whatever a job may allow
+                    raise key.error(
+                        "tool_axis in a cell needs the TCP on the flange axis and the flange axis joint 6's "
+                        "(the closed form); other tools: single-station jobs only"
+                    )
         cf = entry.get("configuration")
         auto = isinstance(cf.value, str) and cf.value.strip().lower() == "auto"
         try:

@@ -29,6 +29,16 @@ own configuration and stacks the :class:`~cellplace.virtual.BranchResult` over a
 (:func:`~cellplace.optimize.problem.exact_status` and
 :func:`~cellplace.optimize.problem.feasible_many` defer to them).
 
+Constraints (``limits``, a :class:`~cellplace.optimize.keepout.StationLimits`): table,
+keep-out around axis 1 of the moving base, floor clearance, the stations kept apart
+(``station_gap``) and the design keys, as rows of every phase (the design keys after a
+solve without them, :func:`_design_stage`) and in the exact checks. A requested tolerance
+(``tolerance``, each station's frame moved alone) is designed for by the allowances'
+fixed-point loop (:func:`_tolerance_stage`) and verified per station. ``configuration:
+auto``: :func:`optimize_cell_auto` (each station screened alone, then every combination of
+the plausible configurations up to :data:`MAX_COMBINATIONS`, else greedy). Stations with a
+``tool_axis`` turn q6 in closed form (:class:`~cellplace.optimize.toolaxis.ToolAxis`).
+
 SI units (m, rad); no I/O, no cellplace.units.
 """
 

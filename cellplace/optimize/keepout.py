@@ -14,7 +14,15 @@
 Every row is ``g >= 0`` in units of the robot's reach, with its analytic Jacobian through
 the layout's tangents (the corners and the WCP) and, for the elbow, through ``dq``.
 :meth:`CellLimits.slacks` evaluates the same quantities exactly for the checks (m), for
-many candidate frames at once. Pure math, SI units; no I/O.
+many candidate frames at once.
+
+Cells of several stations (:class:`StationLimits`, for :mod:`cellplace.optimize.cell`): the
+same families per station with the base free to move (the keep-out's axis and the elbow
+move with it), the design keys, and the stations kept apart: :func:`separation`, the
+separating-axis gap of two footprints' convex hulls (a lower bound of their distance, its
+gradient by the envelope theorem), checked exactly by :func:`exact_separation`.
+
+Pure math, SI units; no I/O.
 """
 
 from __future__ import annotations
