@@ -472,3 +472,19 @@ def test_bad_station_configuration_names_auto_too(runner, tmp_path):
     lines = res.output.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("Error: ") and "stations[1].configuration" in lines[0]
     assert "or auto" in lines[0] and "Traceback" not in res.output
+
+
+def test_batch_sequence_and_report_use_the_chosen_configurations(tmp_path):
+    """cellplace.batch.run_cell_optimize (alone, in a batch, the API): the exact check at the
+    optimum is in the configurations auto chose, and report.md / result.yaml say them."""
+    from cellplace.batch import run_cell_optimize
+    from cellplace.kinematics import CONFIG_NAMES
+
+    cell = _cell(AUTO)
+    run = run_cell_optimize(cell, tmp_path / "out", plots=False, want_document=True)
+    behind = cell.index("behind")
+    chosen = run.out.configurations[behind]
+    assert chosen != 0 and run.after.results[behind].configuration == chosen and run.after.feasible
+    assert f"configuration: {CONFIG_NAMES[chosen]}" in (tmp_path / "out" / "result.yaml").read_text()
+    assert CONFIG_NAMES[chosen] in (tmp_path / "out" / "report.md").read_text()
+    assert run.document["stations"][behind]["configuration"] == chosen
