@@ -565,11 +565,11 @@ def run_cell_optimize(
     """The one sequence of ``optimize`` for a cell (alone and in a batch): optimise, check at the
     start and at the optimum exactly, write ``out_dir`` (:func:`cellplace.cell.write_cell_files`),
     build the document (:func:`cellplace.documents.cell_optimize_record`) -> :class:`CellRun`."""
-    from .cell import check_cell, optimize_cell_job, write_cell_files
+    from .cell import check_cell, check_result, optimize_cell_job, write_cell_files
 
     out = optimize_cell_job(cell, solver=solver, objective=objective, progress=progress)
     before = check_cell(cell)
-    after = check_cell(cell, out.base2world, out.station2world)
+    after = check_result(cell, out)  # the configurations it chose (auto), its tolerances
     written = []
     if out_dir is not None:
         Path(out_dir).mkdir(parents=True, exist_ok=True)
