@@ -510,6 +510,13 @@ def optimize_cell_job(cell, solver=None, objective=None, progress=None, toleranc
 
     spec = cell.optimize
     problem = cell_problem(cell)
+    if problem.n_vars == 0:  # SLSQP cannot take an empty vector; there is nothing to decide
+        raise InputError(
+            cell.file,
+            "robot.base.variables / stations[*].optimize.variables",
+            "nothing to optimise: the base and every station are fixed; give some variables, "
+            "or run 'cellplace check' on the cell",
+        )
     kw = {
         "solver": solver or spec.solver,
         "objective": objective or spec.objective,

@@ -173,3 +173,20 @@ def test_cell_margin_objective_reports_degrees(runner):
     assert code == 0 and doc["objective"]["name"] == "margin" and doc["objective"]["unit"] == "deg"
     worst = min(s["worst_margin_deg"] for s in doc["stations"])
     assert doc["objective"]["value"] == pytest.approx(worst, abs=1e-6)
+
+
+def test_optimize_refuses_a_cell_with_nothing_free(runner, tmp_path):
+    # the fixed-base job with both stations' variables removed: nothing for the optimiser to move
+    text = (JOBS / "cell-2-stations-fixed-base.yaml").read_text()
+    drop = ("variables:", "bounds:")
+    lines = [ln for ln in text.splitlines() if not ln.strip().startswith(drop) and ln != "    optimize:"]
+    path = tmp_path / "fixed.yaml"
+    path.write_text("\n".join(lines) + "\n")
+    cell = load_cell(path)
+    with pytest.raises(InputError, match="nothing to optimise"):
+        optimize_cell_job(cell)
+    res = runner.invoke(cli, ["optimize", str(path), "--out", str(tmp_path / "out")])
+    assert res.exit_code == 2
+    assert "nothing to optimise" in res.output and "Traceback" not in res.output
+    assert not any((tmp_path / "out").glob("*"))  # nothing written (the folder is checked up front)
+    assert runner.invoke(cli, ["check", str(path)]).exit_code in (0, 1)  # check still judges it
