@@ -115,6 +115,9 @@ from .kinematics import CONFIG_NAMES
 #: check's own tolerances (kinematics.REACH_TOL = 1e-9 m, robot.LIMIT_TOL = 1e-9 rad)
 LENGTH_TOL = 1e-7
 ANGLE_TOL = 1e-7
+#: joints 4 and 6 are only bounded where axis 6 stays this far (rad) from axis 4 and from its
+#: opposite over the cell (beyond the straight wrist, where solve fixes q4 by choice)
+POLE_TOL = 1e-6
 #: default branch-and-bound budget: cells, and seconds
 MAX_CELLS = 20_000
 TIME_LIMIT = 10.0
@@ -122,6 +125,18 @@ TIME_LIMIT = 10.0
 BATCH = 200_000
 
 PARAMS = ("x", "y", "z", "a", "b", "c")
+#: the codes of :meth:`Shell.misses`: (key in a bound-box certificate's numbers, the reason in words)
+REASONS = (
+    ("", ""),
+    ("reach", "the wrist centre out of reach (the arm-plane distance outside what joint 3 allows)"),
+    ("lateral", "the wrist centre inside the lateral-offset cylinder around axis 1"),
+    ("joint1", "joint 1 beyond its limits (the wrist centre's azimuth)"),
+    ("joint2", "joint 2 beyond its limits (the wrist centre's direction from the shoulder)"),
+    ("joint5", "joint 5 beyond its limits (the angle between axes 4 and 6)"),
+    ("joint3", "joint 3 beyond its limits (its value coupled to joint 2, from the arm's triangle)"),
+    ("joint4", "joint 4 beyond its limits (the azimuth of axis 6 about axis 4, with the wrist flip)"),
+    ("joint6", "joint 6 beyond its limits (the azimuth of axis 4 about axis 6, with the wrist flip)"),
+)
 
 
 @dataclass
@@ -190,6 +205,36 @@ class Shell:
         self.kappa = -g.s4 * g.s5
         self.a5_intervals = allowed_a5(robot, self.s, m)
         self.joint5_limited = self.a5_intervals != [(-ANGLE_TOL, np.pi + ANGLE_TOL)]
+        # joint 3 coupled to joint 2 (and/or 1): q3 = kappa phi + lam (psi - gamma) + mu theta1 + C3
+        # (mod 2 pi), the controller's value from solve (docs/certificates.md)
+        self.q3_mid, self.q3_half = float(mid[2]), float(half[2])
+        couplings = robot.couplings
+        coupled3 = [(j, f) for i, j, f in couplings if i == 2]
+        uncoupled_sources = all(not any(i == j for i, _, _ in couplings) for j, _ in coupled3)
+        self.joint3_coupled = bool(coupled3) and uncoupled_sources and self.q3_half < np.pi
+        sign3 = float(robot.signs[2])
+        self.kappa3 = sign3 * g.tau
+        self.lam3 = sum(-sign3 * f * float(robot.signs[1]) for j, f in coupled3 if j == 1)
+        self.mu3 = sum(-sign3 * f * float(robot.signs[0]) for j, f in coupled3 if j == 0)
+        self.c3 = (
+            -self.kappa3 * self.beta
+            - sign3 * float(robot.offset[2])
+            - self.lam3 * float(robot.offset[1])
+            - self.mu3 * float(robot.offset[0])
+        )
+        # joints 4 and 6: DH theta4 = atan2(k4 u_y, k4 u_x), u = axis 6 in DH frame 3, and
+        # theta6 = atan2(-k6 v_y, k6 v_x), v = axis 4 in the wrist frame; k4, k6 = +-1 from the
+        # wrist bit (solve's noflip sign of sin(theta5) is sgn5; flip turns both by pi)
+        sgn5 = float(robot.signs[4]) * (1.0 if g.theta5_straight == 0.0 else -1.0)
+        flip = 1.0 - 2.0 * ((self.s >> 2) & 1)
+        self.k4 = g.s5 * sgn5 * flip
+        self.k6 = g.s4 * sgn5 * flip
+        self.q4_mid, self.q4_half = float(mid[3]), float(half[3])
+        self.q6_mid, self.q6_half = float(mid[5]), float(half[5])
+        self.joint4_limited = self.q4_half < np.pi
+        self.joint6_limited = self.q6_half < np.pi
+        self.sign4, self.off4 = float(robot.signs[3]), float(robot.offset[3])
+        self.sign6, self.off6 = float(robot.signs[5]), float(robot.offset[5])
         # the largest distance of a WCP of this configuration from O1 = (0, 0, d1)
         alpha = self.sigma * self.a1
         if not self.r_intervals:
@@ -199,16 +244,35 @@ class Shell:
         else:
             self.R_s = float(np.sqrt(max(self.r_hi**2 - alpha**2, 0.0) + self.e**2))
 
-    def misses(self, c, delta, zw=None, rot=None):
+    def misses(self, c, delta, zw=None, rot=None, rw=None):
         """``(...)`` int codes for WCP balls (centre ``c`` ``(..., 3)`` in the base frame, radius
         ``delta`` ``(...)``) that contain no feasible WCP of the configuration: 0 = may meet it,
         1 = out of reach (shell), 2 = within the lateral-offset cylinder, 3 = joint 1 outside its
-        range, 4 = joint 2, 5 = joint 5 (only with ``zw`` ``(..., 3)``, the direction of axis 6 at
-        the centre, and ``rot`` ``(...)``, a bound (rad) on how far the pose's orientation turns)."""
+        range, 4 = joint 2, 6 = joint 3 coupled to joint 2 (or 1); with ``zw`` ``(..., 3)``, the
+        direction of axis 6 at the centre, and ``rot`` ``(...)``, a bound (rad) on how far the
+        pose's orientation turns: 5 = joint 5, 7 = joint 4; with ``rw`` ``(..., 3, 3)``, the wrist
+        frame's rotation at the centre (``zw`` is its third column): 8 = joint 6."""
+        return self._tests(c, delta, zw, rot, rw)[0]
+
+    def enclosures(self, c, delta, zw=None, rot=None, rw=None):
+        """Intervals guaranteed to hold the controller values (rad, before wrapping: each holds
+        the exact value up to a multiple of 2 pi) of the coupled joint 3 (``"q3"``, robots with a
+        coupling), joint 4 (``"q4"``, with ``zw``) and joint 6 (``"q6"``, with ``rw``) for every
+        exactly reachable WCP in the balls (arguments as :meth:`misses`), whatever the joints'
+        limits: a dict of ``(centre, half width, valid)`` arrays ``(...)``; where ``valid`` is
+        False nothing is claimed."""
+        return self._tests(c, delta, zw, rot, rw, every=True)[1]
+
+    def _tests(self, c, delta, zw, rot, rw, every=False):
+        if rw is not None and zw is None:
+            zw = rw[..., 2]
+        if zw is not None and rot is None:
+            rot = 0.0
         R = np.hypot(c[..., 0], c[..., 1])
         zp = c[..., 2] - self.d1
         e = abs(self.e)
         code = np.zeros(R.shape, dtype=np.int8)
+        enc = {}
         if e == 0.0:
             rc = np.hypot(self.sigma * R - self.a1, zp)
             r_lo, r_hi = rc - delta, rc + delta
@@ -229,8 +293,13 @@ class Shell:
         for lo, hi in self.r_intervals:
             meets |= (r_hi >= lo) & (r_lo <= hi)
         code[(code == 0) & ~meets] = 1
-        need1 = self.joint1_limited or zw is not None
-        need2 = self.joint2_limited or zw is not None
+        want3 = self.joint3_coupled or (every and (self.lam3 != 0.0 or self.mu3 != 0.0))
+        wrist5 = zw is not None and self.joint5_limited
+        wrist4 = zw is not None and (self.joint4_limited or every)
+        wrist6 = rw is not None and (self.joint6_limited or every)
+        wrist = wrist5 or wrist4 or wrist6
+        need1 = self.joint1_limited or wrist or (want3 and self.mu3 != 0.0)
+        need2 = self.joint2_limited or wrist or want3
         if need1:
             th1, h1, ok1 = self._theta1(c, R, delta)
             if self.joint1_limited:
@@ -248,28 +317,84 @@ class Shell:
                 q2 = self.sign2 * (centre - self.off2)
                 miss2 = ok2 & (spread < np.pi) & _outside(q2 - self.q2_mid, spread, self.q2_half)
                 code[(code == 0) & miss2] = 4
-        if zw is not None and self.joint5_limited:
-            # theta23 = theta2 + tau theta3 = psi + eps(r) - beta, eps = phi - gamma
+        if want3 or wrist:
+            # eps = phi - gamma: the forearm's direction from the line shoulder -> WCP
             e_lo, e_hi = self._extremes(self._eps, ra, rb, self.r_eps)
+        if want3:
+            # q3 = kappa phi + lam (psi - gamma) + mu theta1 + C3 (solve adds the coupled joints'
+            # unwrapped controller values; a 2 pi shift of those does not matter for q3 mod 2 pi)
+            k3, lam, mu = self.kappa3, self.lam3, self.mu3
+            if lam == k3:  # the usual case (FANUC, ABB): q3 = kappa (psi + eps(r)) + C3, tight
+                centre3 = k3 * (psi + 0.5 * (e_lo + e_hi))
+                half3 = hpsi + 0.5 * (e_hi - e_lo)
+                ok3 = ok2.copy()
+            else:  # phi (monotone in r) and gamma bounded separately: sound, less tight
+                p_a, p_b = self._phi(ra), self._phi(rb)
+                p_lo, p_hi = np.minimum(p_a, p_b), np.maximum(p_a, p_b)
+                centre3 = k3 * 0.5 * (p_lo + p_hi) + lam * (psi - 0.5 * (g_lo + g_hi))
+                half3 = 0.5 * (p_hi - p_lo) + abs(lam) * (hpsi + 0.5 * (g_hi - g_lo))
+                ok3 = ok2.copy() if lam != 0.0 else np.ones(R.shape, dtype=bool)
+            if mu != 0.0:
+                centre3 = centre3 + mu * th1
+                half3 = half3 + abs(mu) * h1
+                ok3 &= ok1
+            centre3 = centre3 + self.c3
+            half3 = half3 + ANGLE_TOL
+            ok3 &= half3 < np.pi
+            enc["q3"] = (centre3, half3, ok3)
+            if self.joint3_coupled:
+                code[(code == 0) & ok3 & _outside(centre3 - self.q3_mid, half3, self.q3_half)] = 6
+        if wrist:
+            # theta23 = theta2 + tau theta3 = psi + eps(r) - beta
             th23 = psi + 0.5 * (e_lo + e_hi) - self.beta
             h23 = hpsi + 0.5 * (e_hi - e_lo)
-            g = self.robot.geometry
-            # axis 4 (z of DH frame 3) for the middle values; every reachable WCP of the ball has
-            # R03 within h1 + h23 of it (a bi-invariant metric; one joint at a time)
+            # R03 for the middle values; every reachable WCP of the ball has R03 within h1 + h23 of
+            # it (a bi-invariant metric; one joint at a time)
             c1, s1_ = np.cos(th1), np.sin(th1)
             c23, s23 = np.cos(th23), np.sin(th23)
-            col = self._x23z  # X23 e_z: the z axis of frame 3 in frame 2' (after Rz(theta23))
-            v = np.stack([c23 * col[0] - s23 * col[1], s23 * col[0] + c23 * col[1], np.full(c23.shape, col[2])], -1)
-            v = v @ g.X1.T
-            z3 = np.stack([c1 * v[..., 0] - s1_ * v[..., 1], s1_ * v[..., 0] + c1 * v[..., 1], v[..., 2]], -1)
-            A = np.arccos(np.clip(self.kappa * np.sum(z3 * zw, axis=-1), -1.0, 1.0))
+            z3 = self._r03_column(c1, s1_, c23, s23, 2)
+            cosA = np.clip(np.sum(z3 * zw, axis=-1), -1.0, 1.0)
             spread = h1 + h23 + rot + ANGLE_TOL
-            ok5 = ok1 & ok2 & (spread < np.pi)
+            okw = ok1 & ok2 & (spread < np.pi)
+        if wrist5:
+            A = np.arccos(np.clip(self.kappa * cosA, -1.0, 1.0))
             meets5 = np.zeros(A.shape, dtype=bool)
             for lo, hi in self.a5_intervals:
                 meets5 |= (A + spread >= lo) & (A - spread <= hi)
-            code[(code == 0) & ok5 & ~meets5] = 5
-        return code
+            code[(code == 0) & okw & ~meets5] = 5
+        if wrist4 or wrist6:
+            # u = R03^T z_w (axis 6 in DH frame 3) and v = R_w^T z3 (axis 4 in the wrist frame) turn
+            # by at most `spread` (eps) over the cell; both make the angle P = acos(z3 . z_w) with
+            # their frame's z axis. If the cap of radius eps around the centre's u misses both
+            # poles, u's azimuth stays within asin(sin eps / sin P) of the centre's (the tangent
+            # meridians of the cap; Napier's rule for the right spherical triangle).
+            P = np.arccos(cosA)
+            oka = okw & (P > spread + POLE_TOL) & (P < np.pi - spread - POLE_TOL)
+            sinP = np.where(oka, np.sin(P), 1.0)
+            haz = np.arcsin(np.clip(np.sin(np.minimum(spread, 0.5 * np.pi)) / sinP, 0.0, 1.0)) + ANGLE_TOL
+        if wrist4:
+            x3 = self._r03_column(c1, s1_, c23, s23, 0)
+            y3 = self._r03_column(c1, s1_, c23, s23, 1)
+            ux, uy = np.sum(x3 * zw, axis=-1), np.sum(y3 * zw, axis=-1)
+            q4 = self.sign4 * (np.arctan2(self.k4 * uy, self.k4 * ux) - self.off4)
+            enc["q4"] = (q4, haz, oka)
+            if self.joint4_limited:
+                code[(code == 0) & oka & _outside(q4 - self.q4_mid, haz, self.q4_half)] = 7
+        if wrist6:
+            vx, vy = np.sum(rw[..., 0] * z3, axis=-1), np.sum(rw[..., 1] * z3, axis=-1)
+            q6 = self.sign6 * (np.arctan2(-self.k6 * vy, self.k6 * vx) - self.off6)
+            enc["q6"] = (q6, haz, oka)
+            if self.joint6_limited:
+                code[(code == 0) & oka & _outside(q6 - self.q6_mid, haz, self.q6_half)] = 8
+        return code, enc
+
+    def _r03_column(self, c1, s1, c23, s23, k):
+        """Column ``k`` of R03 = Rz(theta1) X1 Rz(theta23) X23 ``(..., 3)`` from cos and sin arrays."""
+        g = self.robot.geometry
+        col = g.X23[:, k].astype(float)
+        v = np.stack([c23 * col[0] - s23 * col[1], s23 * col[0] + c23 * col[1], np.full(c23.shape, col[2])], -1)
+        v = v @ g.X1.T
+        return np.stack([c1 * v[..., 0] - s1 * v[..., 1], s1 * v[..., 0] + c1 * v[..., 1], v[..., 2]], -1)
 
     @staticmethod
     def _extremes(f, ra, rb, r_star):
@@ -327,6 +452,10 @@ class Shell:
         c = self._cos_phi(r)
         sin_abs = np.sqrt(np.maximum(1.0 - c * c, 0.0))
         return np.arctan2(self.sj * (g.L3 * sin_abs), g.a2 + g.L3 * c)
+
+    def _phi(self, r):
+        """The elbow angle phi (signed, this configuration's elbow), monotone in r."""
+        return self.sj * np.arccos(self._cos_phi(r))
 
     def _eps(self, r):
         """phi - gamma: the forearm's direction relative to the line shoulder -> WCP."""
@@ -508,6 +637,13 @@ def wcp_in_box(robot, slot2box, tool):
     return (flange @ robot.geometry.B6_inv)[:, :3, 3]
 
 
+def wrist_in_box(robot, slot2box, tool):
+    """Rotations ``(N, 3, 3)`` of the wrist frame (DH frame 6 before theta6's offset frame B6)
+    of TCP targets ``slot2box`` in the box frame; the third column is axis 6."""
+    flange = np.asarray(slot2box, dtype=float) @ tf.invert(np.asarray(tool, dtype=float))
+    return (flange @ robot.geometry.B6_inv)[:, :3, :3]
+
+
 def axis6_in_box(robot, slot2box, tool):
     """Directions ``(N, 3)`` of axis 6 (z of the wrist frame, DH frame 6 before theta6's offset
     frame B6) of TCP targets ``slot2box`` in the box frame."""
@@ -546,7 +682,7 @@ def prove_infeasible(
     s = int(configuration)
     shell = Shell(robot, s, margins)
     W = wcp_in_box(robot, slot2box, tool)
-    Z = axis6_in_box(robot, slot2box, tool)
+    Z = wrist_in_box(robot, slot2box, tool)
     name = CONFIG_NAMES[s]
     if not shell.r_intervals:
         return Certificate(
@@ -616,6 +752,32 @@ def variable_box(shell, W, world2base, p0, var, bounds):
     return lo, hi
 
 
+def cell_balls(shell, W, Z, world2base, p0, var, C, H):
+    """The balls and turns of cells of frames: centres ``C`` and half widths ``H`` ``(M, k)`` of
+    the free variables ``var`` (the others at ``p0``), WCPs ``W`` ``(N, 3)`` and wrist rotations
+    ``Z`` ``(N, 3, 3)`` in the box frame. Returns the keyword arguments of :meth:`Shell.misses`
+    for every (cell, pose): ``c`` ``(M, N, 3)`` the WCPs at the cell centre (base frame),
+    ``delta`` ``(M, N)`` a radius holding them over the whole cell, ``rot`` ``(M, 1)`` a bound
+    on the turn of the box's rotation (rad), and ``zw`` (axis 6 at the centre) or, if the
+    configuration needs joint 6, ``rw`` (the wrist rotation at the centre)."""
+    var = [int(i) for i in var]
+    is_t = np.array([k < 3 for k in var], dtype=bool)
+    wn = np.linalg.norm(W, axis=1)
+    P = np.tile(np.asarray(p0, dtype=float), (C.shape[0], 1))
+    P[:, var] = C
+    F = world2base @ tf.frame_from_xyzabc(P[:, :3], P[:, 3:])  # box2base (M, 4, 4)
+    centres = np.einsum("mij,nj->mni", F[:, :3, :3], W) + F[:, None, :3, 3]
+    ht = np.sqrt(np.sum((H * is_t) ** 2, axis=1))
+    ha = np.minimum(np.sum(H * ~is_t, axis=1), np.pi)
+    delta = ht[:, None] + 2 * wn[None, :] * np.sin(0.5 * ha)[:, None] + LENGTH_TOL
+    out = {"c": centres, "delta": delta, "rot": ha[:, None]}
+    if shell.joint6_limited:
+        out["rw"] = np.einsum("mij,njk->mnik", F[:, :3, :3], Z)
+    else:
+        out["zw"] = np.einsum("mij,nj->mni", F[:, :3, :3], Z[:, :, 2])  # axis 6 at the centre (M, N, 3)
+    return out
+
+
 def _branch_and_bound(shell, W, Z, world2base, p0, var, bounds, labels, max_cells, time_limit):
     t0 = time.perf_counter()
     var = [int(i) for i in var]
@@ -640,8 +802,9 @@ def _branch_and_bound(shell, W, Z, world2base, p0, var, bounds, labels, max_cell
     stack_c = [0.5 * (lo + hi)]
     stack_h = [0.5 * (hi - lo)]
     cells = proved = 0
-    reasons = np.zeros(6, dtype=np.int64)
+    reasons = np.zeros(len(REASONS), dtype=np.int64)
     pose_count = np.zeros(n, dtype=np.int64)
+    reason_pose = np.zeros((len(REASONS), n), dtype=np.int64)
     per = max(1, BATCH // n)
     while stack_c:
         if cells >= max_cells or time.perf_counter() - t0 > time_limit:
@@ -651,21 +814,14 @@ def _branch_and_bound(shell, W, Z, world2base, p0, var, bounds, labels, max_cell
         H = np.array(stack_h[-take:])
         del stack_c[-take:], stack_h[-take:]
         cells += take
-        P = np.tile(p0, (take, 1))
-        P[:, var] = C
-        F = world2base @ tf.frame_from_xyzabc(P[:, :3], P[:, 3:])  # box2base (M, 4, 4)
-        centres = np.einsum("mij,nj->mni", F[:, :3, :3], W) + F[:, None, :3, 3]
-        ht = np.sqrt(np.sum((H * is_t) ** 2, axis=1))
-        ha = np.minimum(np.sum(H * ~is_t, axis=1), np.pi)
-        delta = ht[:, None] + 2 * wn[None, :] * np.sin(0.5 * ha)[:, None] + LENGTH_TOL
-        zw = np.einsum("mij,nj->mni", F[:, :3, :3], Z)  # axis 6 at the centre (M, N, 3)
-        code = shell.misses(centres, delta, zw, ha[:, None])  # (M, N)
+        code = shell.misses(**cell_balls(shell, W, Z, world2base, p0, var, C, H))  # (M, N)
         done = (code > 0).any(axis=1)
         proved += int(done.sum())
         first = np.argmax(code > 0, axis=1)
         for m_ in np.flatnonzero(done):  # bookkeeping per proved cell (cells, not poses)
             reasons[code[m_, first[m_]]] += 1
             pose_count[first[m_]] += 1
+            reason_pose[code[m_, first[m_]], first[m_]] += 1
         open_ = np.flatnonzero(~done)
         if open_.size == 0:
             continue
@@ -689,35 +845,30 @@ def _branch_and_bound(shell, W, Z, world2base, p0, var, bounds, labels, max_cell
     for i, k in enumerate(var):
         unit, scale = ("mm", 1e3) if k < 3 else ("deg", 180 / np.pi)
         ranges.append(f"{PARAMS[k]} in [{lo[i] * scale:.1f}, {hi[i] * scale:.1f}] {unit}")
+    why = []
+    for code_, (_, words) in enumerate(REASONS):
+        if code_ and reasons[code_]:
+            most = int(np.argmax(reason_pose[code_]))
+            why.append(f"{words} in {reasons[code_]} (most often {_label(labels, most)})")
     text = (
         f"Every frame with {', '.join(ranges) or 'the fixed parameters'} "
         f"(bounds, full turns for free angles, and the translations any feasible frame needs) was split into "
-        f"{proved} cells; in each, some pose's wrist centre provably misses {CONFIG_NAMES[shell.s]}'s workspace "
-        f"(out of reach in {reasons[1]} cells, inside the lateral-offset cylinder in {reasons[2]}, "
-        f"joint 1 beyond its limits in {reasons[3]}, joint 2 in {reasons[4]}, joint 5 in {reasons[5]}). "
-        "Poses used most: "
-        f"{', '.join(_label(labels, i) for i in top)}."
+        f"{proved} cells; in each, some pose provably cannot be reached in {CONFIG_NAMES[shell.s]} within the "
+        f"limits: {'; '.join(why)}. Poses used most: {', '.join(_label(labels, i) for i in top)}."
     )
-    return Certificate(
-        "bound-box",
-        shell.s,
-        text,
-        tuple(top),
-        {"cells": proved, "seconds": seconds, "reach": int(reasons[1]), "lateral": int(reasons[2]),
-         "joint1": int(reasons[3]), "joint2": int(reasons[4]), "joint5": int(reasons[5]), "lo": lo.tolist(), "hi": hi.tolist()},
-    )  # fmt: skip
+    numbers = {"cells": proved, "seconds": seconds}
+    numbers.update({key: int(reasons[code_]) for code_, (key, _) in enumerate(REASONS) if code_})
+    numbers.update({"lo": lo.tolist(), "hi": hi.tolist()})
+    return Certificate("bound-box", shell.s, text, tuple(top), numbers)
 
 
 def _any_centre_feasible(shell, W, Z, world2base, p0, var, C):
     """Whether some cell centre ``C`` ``(M, k)`` passes every test of :meth:`Shell.misses` with
     radius 0. Then no cell containing that point can ever be proved (the tests are sound, and
     the point's WCPs lie in every such cell's balls), so the search stops: nothing to prove."""
-    P = np.tile(p0, (C.shape[0], 1))
-    P[:, var] = C
-    F = world2base @ tf.frame_from_xyzabc(P[:, :3], P[:, 3:])
-    centres = np.einsum("mij,nj->mni", F[:, :3, :3], W) + F[:, None, :3, 3]
-    zw = np.einsum("mij,nj->mni", F[:, :3, :3], Z)
-    code = shell.misses(centres, np.zeros(centres.shape[:2]), zw, 0.0)
+    balls = cell_balls(shell, W, Z, world2base, p0, var, C, np.zeros_like(C))
+    balls["delta"] = np.zeros(balls["c"].shape[:2])
+    code = shell.misses(**balls)
     return bool((code == 0).all(axis=1).any())
 
 

@@ -318,7 +318,7 @@ def test_ball_tests_are_sound(name):
     res = kin.solve(robot, T)
     Wf = T @ robot.geometry.B6_inv
     W, Z = Wf[:, :3, 3], Wf[:, :3, 2]
-    fired = np.zeros(6, dtype=int)
+    fired = np.zeros(9, dtype=int)
     for s in range(8):
         shell = Shell(robot, s, np.zeros(6))
         ok = (res.status[:, s] != kin.OUT_OF_REACH) & robot.within_limits(res.q[:, s])
@@ -333,7 +333,7 @@ def test_ball_tests_are_sound(name):
         Zc = np.cos(turn)[:, None] * Z + np.sin(turn)[:, None] * n
         code = shell.misses(W + shift, delta, Zc, rot)  # each ball holds its own WCP and axis 6
         assert not np.any(code[ok] > 0), np.bincount(code[ok])
-        fired += np.bincount(code[~ok], minlength=6)
+        fired += np.bincount(code[~ok], minlength=9)
     assert fired[1] > 0 and fired[4] > 0 and fired[5] > 0
     assert fired[3] > 0 or not shell.joint1_limited
 
