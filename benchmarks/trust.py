@@ -15,6 +15,11 @@ Usage: ``python benchmarks/trust.py [--quick] [--count N] [--jobs N] [--json FIL
 ``--continuity``: every job with ``optimize: continuity: true``, the reference accepting one
 motion only (:func:`reference_search.reference_search` ``continuity=True``); the proofs are
 per pose (a frame proved infeasible per pose is infeasible as a motion too).
+
+``--proofs-only`` runs only the proofs, with the optimiser's deterministic budget
+(``PROOF_CELLS`` cells, no time limit), and prints per job the verdict, the cells, the
+reasons and the seconds; with ``--check-proved`` the reference search then runs on every
+proved job (a feasible frame there would be a wrong proof: the exit code is 1).
 The figures depend on the seed of the family and the reference's sampling budget,
 not on the machine; the seconds do.
 """
@@ -39,6 +44,7 @@ from reference_search import reference_search  # noqa: E402
 
 from cellplace.certificates import prove_job  # noqa: E402
 from cellplace.optimize import optimize_job  # noqa: E402
+from cellplace.optimize.multistart import PROOF_CELLS  # noqa: E402
 
 #: optimize may be this much farther from C0 than the reference (relative) ...
 TOLERANCE = 0.01
@@ -76,6 +82,55 @@ def run_one(i, seed=0, samples=20_000, prove_seconds=5.0, continuity=False):
         "proof": proof,
         "proof_seconds": time.perf_counter() - t0,
     }
+
+
+def run_proof(i, seed=0, check_samples=0):
+    """The proof alone on job ``i`` (budget: the optimiser's PROOF_CELLS cells, no time limit):
+    a dict of plain values; with ``check_samples`` > 0 the reference search checks a proof."""
+    job = hard_jobs.make_job(i, seed)
+    t0 = time.perf_counter()
+    cert = prove_job(job, max_cells=PROOF_CELLS, time_limit=float("inf"))
+    row = {
+        "job": i,
+        "robot": job.robot.name,
+        "poses": job.n_poses,
+        "variables": "".join(job.optimize.variables),
+        "proof": None if cert is None else {"kind": cert.kind, "text": cert.text, "numbers": cert.numbers},
+        "proof_seconds": time.perf_counter() - t0,
+    }
+    if cert is not None and check_samples > 0:
+        ref = reference_search(job, samples=check_samples, seed=seed + 1000 * i + 1)
+        row["reference_feasible"] = bool(ref["feasible"])
+        row["reference_seconds"] = float(ref["seconds"])
+    return row
+
+
+def summarise_proofs(rows, wall):
+    """The report's lines of ``--proofs-only`` and the number of contradicted proofs."""
+    proved = [r for r in rows if r["proof"] is not None]
+    checked = [r for r in proved if "reference_feasible" in r]
+    wrong = [r for r in checked if r["reference_feasible"]]
+    reasons = {}
+    for r in proved:
+        for key, v in r["proof"]["numbers"].items():
+            if key not in ("cells", "seconds", "lo", "hi", "workspace_radius") and isinstance(v, int) and v > 0:
+                reasons[key] = reasons.get(key, 0) + 1
+    secs = np.array([r["proof_seconds"] for r in rows])
+    lines = [f"proofs only: {len(rows)} jobs, budget {PROOF_CELLS} cells, no time limit, wall {wall:.0f} s"]
+    for r in rows:
+        p = r["proof"]
+        what = "not proved" if p is None else f"proved ({p['kind']}, {p['numbers'].get('cells', 0)} cells)"
+        lines.append(
+            f"  job {r['job']:3d}  {r['robot']:20s} {r['poses']:5d} {r['variables']:6s}  {what:40s} {r['proof_seconds']:6.2f} s"
+        )
+    lines += [
+        f"  proved                       {len(proved):4d}",
+        f"  jobs using each reason       {dict(sorted(reasons.items()))}",
+        f"  proofs checked by reference  {len(checked):4d}",
+        f"  proofs contradicted (must 0) {len(wrong):4d}" + ("" if not wrong else "  jobs " + ", ".join(str(r["job"]) for r in wrong)),
+        f"  proof seconds: total {secs.sum():.1f}, median {np.median(secs):.2f}, max {secs.max():.2f}",
+    ]  # fmt: skip
+    return lines, len(wrong)
 
 
 def summarise(rows, wall):
@@ -160,9 +215,19 @@ def main(argv=None):
     parser.add_argument("--prove-seconds", type=float, default=5.0, help="proof budget per job (default 5 s)")
     parser.add_argument("--json", type=Path, help="write every row and the figures here")
     parser.add_argument("--continuity", action="store_true", help="optimize: continuity: true in every job")
+    parser.add_argument("--proofs-only", action="store_true", help="only the proofs (PROOF_CELLS cells, no time limit)")
+    parser.add_argument("--check-proved", action="store_true", help="with --proofs-only: the reference on proved jobs")
     args = parser.parse_args(argv)
     ids = args.only if args.only else list(range(20 if args.quick else args.count))
     t0 = time.perf_counter()
+    if args.proofs_only:
+        check = args.samples if args.check_proved else 0
+        rows = [run_proof(i, args.seed, check) for i in ids]
+        lines, wrong = summarise_proofs(rows, time.perf_counter() - t0)
+        print("\n".join(lines))
+        if args.json:
+            args.json.write_text(json.dumps({"rows": rows}, indent=1, default=float), encoding="utf-8")
+        return 1 if wrong else 0
     if args.jobs > 1:
         with ProcessPoolExecutor(args.jobs) as pool:
             n = len(ids)

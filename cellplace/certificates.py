@@ -76,6 +76,15 @@ the configuration's WCP set:
   interval box bound psi (if the box misses the origin). gamma is bounded by its values at
   the ends of the (reachable part of the) r interval and at r*. A q2 interval that misses
   the allowed range proves the cell (no coupling of joint 2 is allowed; none exists);
+* **joint 3 coupled to joint 2** (FANUC, ABB IRB 2400 show J3 relative to J2; then the
+  r-only test above keeps the whole shell): solve adds the coupled joint's unwrapped
+  controller value, so modulo 2*pi ``q3 = kappa phi(r) + lam (psi - gamma(r)) + mu theta1 + C3``
+  with ``kappa = sign3 tau``, ``lam = -sign3 f sign2`` for a coupling ``theta3 += f q2`` (and ``mu``
+  likewise for a coupling to joint 1; a coupled joint that is itself coupled is not used).
+  For the usual ``lam = kappa`` (both bundled coupled robots) ``q3 = kappa (psi + eps(r)) + C3``,
+  bounded by psi's interval and eps's extremes (as for theta23 below); otherwise phi
+  (monotone in r), gamma and theta1 are bounded separately. An interval that misses every
+  2*pi-shift of ``[lower3 + m3, upper3 - m3]`` proves the cell;
 * **joint 5**: solve gives ``|theta5| = A``, the angle between axis 4 (z of DH frame 3) and
   ``-s4 s5`` axis 6, and ``q5`` affine in A for the configuration's wrist bit; the allowed A
   form intervals in [0, pi] (:func:`allowed_a5`). Axis 4 is ``Rz(theta1) X1 Rz(theta23) X23 e_z``,
@@ -86,12 +95,28 @@ the configuration's WCP set:
   bi-invariant metric; one joint at a time), and axis 6 within the rotation bound of the
   cell (``min(h_a + h_b + h_c, pi)``) of its direction at the centre; the angle between
   two unit vectors moves by at most the sum, so A lies within that sum of its middle
-  value. If that interval misses the allowed A, the cell is proved.
+  value. If that interval misses the allowed A, the cell is proved;
+* **joints 4 and 6** (only where a range, less the margins, is under a turn): solve gives
+  ``theta4 = atan2(k4 u_y, k4 u_x)`` with ``u = R03^T z_w`` (axis 6 in DH frame 3) and
+  ``theta6 = atan2(-k6 v_y, k6 v_x)`` with ``v = R_w^T z3`` (axis 4 in the wrist frame), where
+  ``k4 = s5 sgn5 f``, ``k6 = s4 sgn5 f`` and ``f = +1`` (noflip) or ``-1`` (flip: both joints turn by
+  pi; ``sgn5`` is solve's noflip sign of sin(theta5)). Over the cell, u and v each turn by at
+  most ``eps = h1 + h23 + rot`` from their values at the middle R03 and the centre's wrist frame
+  (``angle(R^T z, Rc^T zc) <= dist(R, Rc) + angle(z, zc)``, with R03 within ``h1 + h23`` and the
+  wrist frame within the cell's rotation bound ``rot``), and both make the angle
+  ``P = acos(z3 . z_w)`` with the z axis of their frame. If the cap of radius eps around the
+  centre's u misses both poles (``eps + 1e-6 < P < pi - eps - 1e-6``, so the wrist is never
+  straight, where solve fixes q4 by choice), the azimuth of every u in it lies within
+  ``asin(sin eps / sin P)`` of the centre's (the cap's tangent meridians; Napier's rule for the
+  right spherical triangle pole-centre-tangent point), and the same for v. The resulting q4
+  (q6) interval that misses every 2*pi-shift of ``[lower + m, upper - m]`` proves the cell.
 
 At a single point (delta = 0, no rotation) these tests are exact for the reach, lateral,
-joint 1, 2, 3 and 5 conditions (tests/test_certificates.py checks this on random joint
-vectors); joints 4 and 6 are not used (only the Puma 560 limits joint 4 to less than a
-turn) and neither is a joint 3 coupled to joint 2.
+joint 1, 2, 3 (coupled or not), 4, 5 and 6 conditions, up to the conceded rounding
+(tests/test_certificates.py and tests/test_certificates_wrist.py check this on random joint
+vectors). Of the bundled robots only the Puma 560 limits joint 4 to less than a turn, none
+joint 6, and only the ABB IRB 2400's coupled joint 3 has a range under a turn (the FANUC
+M-20iA's exceeds one).
 
 Cells that are not proved are halved along the variable that moves the WCPs most,
 up to a budget; the whole box is proved when every cell is. A cell whose centre passes
@@ -352,8 +377,8 @@ class Shell:
             # it (a bi-invariant metric; one joint at a time)
             c1, s1_ = np.cos(th1), np.sin(th1)
             c23, s23 = np.cos(th23), np.sin(th23)
-            z3 = self._r03_column(c1, s1_, c23, s23, 2)
-            cosA = np.clip(np.sum(z3 * zw, axis=-1), -1.0, 1.0)
+            uw = self._in_frame3(c1, s1_, c23, s23, zw)  # u = R03^T z_w: axis 6 in DH frame 3
+            cosA = np.clip(uw[..., 2], -1.0, 1.0)
             spread = h1 + h23 + rot + ANGLE_TOL
             okw = ok1 & ok2 & (spread < np.pi)
         if wrist5:
@@ -373,20 +398,26 @@ class Shell:
             sinP = np.where(oka, np.sin(P), 1.0)
             haz = np.arcsin(np.clip(np.sin(np.minimum(spread, 0.5 * np.pi)) / sinP, 0.0, 1.0)) + ANGLE_TOL
         if wrist4:
-            x3 = self._r03_column(c1, s1_, c23, s23, 0)
-            y3 = self._r03_column(c1, s1_, c23, s23, 1)
-            ux, uy = np.sum(x3 * zw, axis=-1), np.sum(y3 * zw, axis=-1)
-            q4 = self.sign4 * (np.arctan2(self.k4 * uy, self.k4 * ux) - self.off4)
+            q4 = self.sign4 * (np.arctan2(self.k4 * uw[..., 1], self.k4 * uw[..., 0]) - self.off4)
             enc["q4"] = (q4, haz, oka)
             if self.joint4_limited:
                 code[(code == 0) & oka & _outside(q4 - self.q4_mid, haz, self.q4_half)] = 7
         if wrist6:
+            z3 = self._r03_column(c1, s1_, c23, s23, 2)
             vx, vy = np.sum(rw[..., 0] * z3, axis=-1), np.sum(rw[..., 1] * z3, axis=-1)
             q6 = self.sign6 * (np.arctan2(-self.k6 * vy, self.k6 * vx) - self.off6)
             enc["q6"] = (q6, haz, oka)
             if self.joint6_limited:
                 code[(code == 0) & oka & _outside(q6 - self.q6_mid, haz, self.q6_half)] = 8
         return code, enc
+
+    def _in_frame3(self, c1, s1, c23, s23, w):
+        """``R03^T w`` ``(..., 3)`` for R03 = Rz(theta1) X1 Rz(theta23) X23 (cos and sin arrays)."""
+        g = self.robot.geometry
+        a = np.stack([c1 * w[..., 0] + s1 * w[..., 1], c1 * w[..., 1] - s1 * w[..., 0], w[..., 2]], -1)
+        b = a @ g.X1  # X1^T a, as rows
+        c = np.stack([c23 * b[..., 0] + s23 * b[..., 1], c23 * b[..., 1] - s23 * b[..., 0], b[..., 2]], -1)
+        return c @ g.X23
 
     def _r03_column(self, c1, s1, c23, s23, k):
         """Column ``k`` of R03 = Rz(theta1) X1 Rz(theta23) X23 ``(..., 3)`` from cos and sin arrays."""
