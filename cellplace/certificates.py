@@ -797,15 +797,16 @@ def cell_balls(shell, W, Z, world2base, p0, var, C, H):
     P = np.tile(np.asarray(p0, dtype=float), (C.shape[0], 1))
     P[:, var] = C
     F = world2base @ tf.frame_from_xyzabc(P[:, :3], P[:, 3:])  # box2base (M, 4, 4)
-    centres = np.einsum("mij,nj->mni", F[:, :3, :3], W) + F[:, None, :3, 3]
+    Rt = np.ascontiguousarray(F[:, :3, :3].transpose(0, 2, 1))  # (M, 3, 3) R^T: row vectors times R^T
+    centres = W @ Rt + F[:, None, :3, 3]  # (M, N, 3); matmul (BLAS), not einsum
     ht = np.sqrt(np.sum((H * is_t) ** 2, axis=1))
     ha = np.minimum(np.sum(H * ~is_t, axis=1), np.pi)
     delta = ht[:, None] + 2 * wn[None, :] * np.sin(0.5 * ha)[:, None] + LENGTH_TOL
     out = {"c": centres, "delta": delta, "rot": ha[:, None]}
     if shell.joint6_limited:
-        out["rw"] = np.einsum("mij,njk->mnik", F[:, :3, :3], Z)
+        out["rw"] = F[:, None, :3, :3] @ Z[None]  # (M, N, 3, 3)
     else:
-        out["zw"] = np.einsum("mij,nj->mni", F[:, :3, :3], Z[:, :, 2])  # axis 6 at the centre (M, N, 3)
+        out["zw"] = np.ascontiguousarray(Z[:, :, 2]) @ Rt  # axis 6 at the centre (M, N, 3)
     return out
 
 
