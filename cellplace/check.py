@@ -239,9 +239,10 @@ def check(job, box2world=None, configuration=None):
     box2world = job.box2world if box2world is None else np.asarray(box2world, dtype=float).reshape(4, 4)
     s = job.configuration if configuration is None else kin.parse_config(configuration)
     targets = tcp_targets(job, box2world)  # (N, 4, 4)
-    res = kin.ik(robot, targets, job.tool)
+    psi = _tool_angles(job, targets, s)  # an off-axis tool_axis: the angles first, then the transform
+    res = kin.ik(robot, targets if psi is None else _turned(targets, psi), job.tool)
     q = res.q[:, s, :]
-    q, tool_axis = _tool_axis(job, q)
+    q, tool_axis = _tool_axis(job, q) if psi is None else (q, psi)
     theta = robot.theta_from_q(q)  # DH angles (N, 6)
     status = res.status[:, s]
     v = res.v[:, s]
@@ -257,7 +258,7 @@ def check(job, box2world=None, configuration=None):
     margin_min, margin_joint = robot.worst_margin(q)
 
     wrist, _, bend, yoshikawa, inv_cond = _pose_measures(robot, q, theta, job.tool)
-    shoulder = target_shoulder_distance(robot, targets, job.tool)
+    shoulder = target_shoulder_distance(robot, targets if psi is None else _turned(targets, psi), job.tool)
     cell, cell_ok = _cell(job, box2world, theta, targets)
     # one motion: the joint values charted continuously along the visiting order
     motion = ct.continuity(q, lower, upper, job.index, job.operation, job.operation_names, wrist)
@@ -316,6 +317,27 @@ def _cell(job, box2world, theta, targets):
     for v in out.values():
         ok &= np.asarray(v) >= -1e-9
     return out, ok
+
+
+def _tool_angles(job, targets, s):
+    """``(N,)`` rad: the angles of an off-axis ``tool_axis`` (the TCP off the flange axis:
+    :meth:`cellplace.optimize.toolaxis.ToolAngleFreedom.best_angles`, the largest worst joint
+    margin per pose), or None (no key, or the closed form of :func:`_tool_axis`)."""
+    if not any(p is not None for p in getattr(job, "op_tool_axis", ())):
+        return None
+    from .optimize.toolaxis import ToolAngleFreedom, ToolAxis
+
+    axis = ToolAxis.for_job(job)
+    if not isinstance(axis, ToolAngleFreedom):
+        return None
+    return axis.best_angles(job.robot, s, targets, job.tool)
+
+
+def _turned(targets, psi):
+    """``targets @ Rz(psi)`` per pose."""
+    from .optimize.toolaxis import rz
+
+    return targets @ rz(psi)
 
 
 def _tool_axis(job, q):

@@ -407,23 +407,33 @@ def _read_tool_axis(f, angle=DEG):
     return (lo * angle, hi * angle)
 
 
-def _check_tool_axis(f, robot, tool):
-    """``tool_axis`` is solved in closed form (joint 6 only): the TCP must lie on the flange axis."""
-    from .optimize.toolaxis import on_flange_axis, q6_rate
+#: what the per-pose tool angles (an off-axis tool_axis) do not work with yet: (test, key, what)
+_OFF_AXIS_REFUSED = (
+    (lambda o: o.continuity, "continuity", "continuity: true"),
+    (lambda o: o.tolerance is not None, "tolerance", "a placement tolerance"),
+    (lambda o: o.reach_margin > 0, "reach_margin", "reach_margin"),
+    (lambda o: o.min_elbow > 0, "min_elbow", "min_elbow"),
+    (lambda o: o.min_wrist > 0, "min_wrist", "min_wrist"),
+    (lambda o: o.has_cell_limits, None, "table, keepout or floor"),
+    (lambda o: o.objective == "robust", "objective", "the robust objective"),
+)
 
-    if not on_flange_axis(tool):
-        off = float(np.hypot(tool[0, 3], tool[1, 3])) / MM
-        tilt = float(np.degrees(np.arccos(np.clip(abs(tool[2, 2]), -1.0, 1.0))))
-        raise f.error(
-            f"tool_axis needs the TCP on the flange axis (tool z parallel to the flange z, TCP on it, to 0.001 mm"
-            f" and 1e-6 rad); this tool's TCP is {off:g} mm off it and its z {tilt:g} deg from the flange z: the"
-            " rotation would move the wrist centre, which is not supported yet"
-        )
-    if q6_rate(robot) is None:
-        raise f.error(
-            "tool_axis needs the flange axis to be joint 6's axis (no a6, no tilted flange, no coupling to joint 6);"
-            " this robot's is not: not supported yet"
-        )
+
+def _check_tool_axis(f, robot, tool, optimize, top):
+    """``tool_axis`` with the TCP on the flange axis is solved in closed form (joint 6 only);
+    off it (or with a flange axis that is not joint 6's) the optimiser carries one angle per
+    pose, which does not combine with the keys of :data:`_OFF_AXIS_REFUSED` yet."""
+    from .optimize.toolaxis import closed_form
+
+    if closed_form(robot, tool):
+        return
+    for test, key, what in _OFF_AXIS_REFUSED:
+        if test(optimize):
+            where = top["optimize"][key] if key is not None and top["optimize"].has(key) else f
+            raise where.error(
+                f"{what} is not supported together with a tool_axis whose TCP is off the flange axis (the angles"
+                " are optimiser variables there); drop one of them"
+            )
 
 
 def _read_operations(f, tcp2slot, length=MM, angle=DEG):
@@ -617,12 +627,12 @@ def job_from_data(data, file="<job>", job_dir=None):
     layout, counts, spacing, position2box, position_index = _read_box(top["box"], length)
     tcp2slot = read_frame(top["tcp2slot"], **units)
     names, op_tcp2slot, op_tool_axis = _read_operations(top.get("operations"), tcp2slot, **units)
-    for i, axis in enumerate(op_tool_axis):
-        if axis is not None:
-            _check_tool_axis(top["operations"].list()[i]["tool_axis"], robot, tool)
     configuration = _read_configuration(top.get("configuration"))
     box2world = read_frame(top["frame"], **units)
     optimize = read_optimize(top.get("optimize"), **units)
+    for i, axis in enumerate(op_tool_axis):
+        if axis is not None:
+            _check_tool_axis(top["operations"].list()[i]["tool_axis"], robot, tool, optimize, top)
     half = 0.5 * (robot.upper - robot.lower)
     if optimize.min_margin >= half.min():
         unit = "deg" if angle == DEG else "rad"

@@ -162,16 +162,19 @@ def test_derivatives_against_central_differences(make_job, axis):
         assert np.abs(res.dq[..., 5]).max() > 0.1
 
 
-def test_tcp_off_the_flange_axis_is_refused(make_job):
-    with pytest.raises(InputError) as err:
-        make_job("free", tool="{xyz: [20, 0, 100], abc: [0, 0, 0]}")
-    assert "tool_axis needs the TCP on the flange axis" in str(err.value)
-    assert "20 mm off it" in str(err.value) and "not supported yet" in str(err.value)
-    with pytest.raises(InputError, match="deg from the flange z"):
-        make_job("free", tool="{xyz: [0, 0, 100], abc: [0, 10, 0]}")
-    # a rotation about the flange z itself keeps the TCP on the axis: accepted
+def test_tcp_off_the_flange_axis_is_not_closed_form(make_job):
+    """Off the flange axis the angles are optimiser variables (tests/test_toolaxis_offaxis.py);
+    a rotation about the flange z itself keeps the TCP on the axis: still the closed form."""
+    from cellplace.optimize.toolaxis import ToolAngleFreedom, ToolAxis
+
+    job = make_job("free", tool="{xyz: [20, 0, 100], abc: [0, 0, 0]}")
+    assert isinstance(ToolAxis.for_job(job), ToolAngleFreedom)
+    job = make_job("free", tool="{xyz: [0, 0, 100], abc: [0, 10, 0]}")
+    assert isinstance(ToolAxis.for_job(job), ToolAngleFreedom)
     job = make_job("free", tool="{xyz: [0, 0, 100], abc: [30, 0, 0]}")
+    assert isinstance(ToolAxis.for_job(job), ToolAxis)
     assert check(job).all_feasible
+    assert np.allclose(check(job).q[:, 5], 0.0, atol=1e-9)  # the closed-form rule: q6 at the middle
 
 
 def test_bad_tool_axis_values(make_job):

@@ -19,7 +19,13 @@ __all__ = ["LimitMargins", "ReachMargins", "ManipulabilityFloor", "manipulabilit
 
 
 def _with_t(J, coef, epigraph):
-    return np.hstack([J, np.full((J.shape[0], 1), coef)]) if epigraph else J
+    if not epigraph:
+        return J
+    if not isinstance(J, np.ndarray):  # sparse (per-pose tool angles: Problem.jacobian)
+        from scipy import sparse
+
+        return sparse.hstack([J, np.full((J.shape[0], 1), coef)], format="csr")
+    return np.hstack([J, np.full((J.shape[0], 1), coef)])
 
 
 class _Family:
@@ -143,4 +149,7 @@ def manipulability_and_gradient(problem, res, h=1e-6, derivative=True):
         e = np.zeros(6)
         e[j] = h
         dm_dq[:, j] = (_manipulability(problem, q + e) - _manipulability(problem, q - e)) / (2 * h)
-    return m0, np.einsum("nj,knj->nk", dm_dq, res.dq)
+    dm = np.einsum("nj,knj->nk", dm_dq, res.dq)
+    if getattr(res, "diag", None) is not None:  # per-pose tool angles: row i moves with pose i's angle
+        return m0, problem.jacobian(dm, np.arange(q.shape[0]), np.einsum("nj,nj->n", dm_dq, res.diag.dq))
+    return m0, dm

@@ -62,6 +62,15 @@ def needs_tolerant_phase(problem, objective) -> bool:
 
 def tolerant_phase(problem, objective, x, q_ref, solver, maxiter, rec) -> TolerantOutcome:
     """Run the criterion phase in the fixed-point loop from ``x`` (``q_ref`` its joints)."""
+    if getattr(problem.layout, "angles", None) is not None:  # job.py refuses the keys; this, the option
+        from ..errors import InputError
+
+        raise InputError(
+            "<optimize>",
+            "objective",
+            f"the {objective.name} objective, a tolerance and the design keys are not supported together with a"
+            " tool_axis whose TCP is off the flange axis",
+        )
     out = TolerantOutcome()
     delta = problem.tolerance
     robust = objective.name == "robust"

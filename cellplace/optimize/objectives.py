@@ -207,6 +207,8 @@ class VirtualDistance:
         # sums of products over the poses in a fixed order (np.einsum without optimize, never
         # BLAS): the gradient, hence SLSQP's path, is the same whatever the BLAS thread count
         g = np.einsum("kn,n->k", r.dv, r.v) + np.einsum("kn,n->k", r.dlateral, r.lateral)
+        if getattr(r, "diag", None) is not None:  # per-pose tool angles: each its own pose's term
+            g = self.cache.problem.gradient(g, r.diag.dv * r.v + r.diag.dlateral * r.lateral)
         return 2 * g * self.scale
 
     def raw(self, xx):

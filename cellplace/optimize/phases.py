@@ -126,6 +126,8 @@ def _minimize(fun, jac, x0, constraints, bounds, solver, maxiter, callback):
     from scipy.optimize import Bounds, NonlinearConstraint, minimize
 
     # constraints defined once, for both solvers; empty ones are dropped
+    if solver == "slsqp":  # SLSQP is dense: a sparse Jacobian (per-pose tool angles) as an array
+        constraints = [(c_fun, _dense(c_jac)) for c_fun, c_jac in constraints]
     cons = [NonlinearConstraint(c_fun, 0.0, np.inf, jac=c_jac) for c_fun, c_jac in constraints if np.size(c_fun(x0))]
     b = Bounds(bounds[:, 0], bounds[:, 1])
     if solver == "slsqp":
@@ -137,6 +139,14 @@ def _minimize(fun, jac, x0, constraints, bounds, solver, maxiter, callback):
         return minimize(
             fun, x0, jac=jac, method="trust-constr", bounds=b, constraints=cons, options=opts, callback=callback
         )
+
+
+def _dense(jac):
+    def dense(x):
+        J = jac(x)
+        return J if isinstance(J, np.ndarray) else J.toarray()
+
+    return dense
 
 
 def _phase_record(name, eps, out, rec, nit0, nfev0, feasible, x):

@@ -13,7 +13,7 @@ from ..smoothing import DEFAULT_EPS
 from ..virtual import BranchResult, solve_branch
 from .constants import FEASIBLE_BLOCK, LIMIT_EPS, REACH_MARGIN
 from .tolerance import design_ok
-from .variables import BoxPose, Layout
+from .variables import BoxPose, Layout, PoseDerivatives
 
 __all__ = ["Problem", "exact_status", "feasible_many", "pose_feasible", "toward"]
 
@@ -62,6 +62,10 @@ class Problem:
     tolerance: np.ndarray | None = None
     #: per-pose rotation freedom about the TCP z (:class:`~cellplace.optimize.toolaxis.ToolAxis`) or None
     tool_axis: Any = None
+    #: the same off the flange axis (:class:`~cellplace.optimize.toolaxis.ToolAngleFreedom`, also
+    #: accepted as ``tool_axis``): one optimiser variable per pose, a ToolAngles block at the
+    #: end of the layout (tool_axis.md / docs/job-files.md, "Tool axis")
+    tool_angles: Any = None
     #: cell constraints (:class:`~cellplace.optimize.keepout.CellLimits`) or None
     cell: Any = None
     motion: Any = None
@@ -73,10 +77,20 @@ class Problem:
         self.var = tuple(int(i) for i in self.var)
         self.bounds = np.asarray(self.bounds, dtype=float).reshape(len(self.var), 2)
         own = (BoxPose(self.p0, self.var, self.bounds, self.angle_scale),)
+        # -- tool angles (begin): an off-axis tool_axis is a per-pose block after the frame blocks
+        from .toolaxis import ToolAngleFreedom
+
+        if isinstance(self.tool_axis, ToolAngleFreedom):
+            self.tool_angles, self.tool_axis = self.tool_axis, None
+        if self.layout is not None and self.layout.angles is not None:
+            self.layout = Layout([b for b in self.layout.blocks if not b.per_pose])  # re-appended below
+        # -- tool angles (end)
         if self.layout is None or (len(self.layout.blocks) == 1 and not _same_box(self.layout.blocks[0], own[0])):
             # the default layout is derived from p0/var/bounds: rebuilt when they change
             # (e.g. dataclasses.replace(problem, p0=...)), so it never holds a stale C0
             self.layout = Layout(list(own))
+        if self.tool_angles is not None:
+            self.layout = Layout([*self.layout.blocks, self.tool_angles.block()])
         self._box = self.layout.index(BoxPose, last=True)  # the box: the innermost BoxPose
         #: flange targets in the box frame ``(N, 4, 4)``
         self.slot2box = np.ascontiguousarray(self.slot2box, dtype=float)
@@ -90,6 +104,11 @@ class Problem:
         r = self.robot
         self._mid = 0.5 * (r.upper + r.lower)
         self._half = 0.5 * (r.upper - r.lower)
+        if self.tool_angles is not None:
+            # the angles start (and count as "at C0") at the reported ones at C0's frame
+            angles = self.layout.angles
+            angles.start = angles.reference = self.settle_angles(self.layout.start)[self.layout.angle_slice]
+            self.layout = Layout(self.layout.blocks)
         #: distance weights of the layout's variables (m per unit)
         self.weights = self.layout.weights
 
@@ -100,6 +119,79 @@ class Problem:
         ``reference`` as for :func:`~cellplace.virtual.solve_branch` (q6 is reported nearest it)."""
         res.tool_axis = None if self.tool_axis is None else self.tool_axis.apply(res, reference)
         return res
+
+    # -- tool angles (begin): the per-pose block of an off-axis tool_axis (toolaxis.ToolAngleFreedom)
+    def pose_angles(self, X):
+        """The per-pose angles ``(..., N)`` (rad) of variable vectors ``X`` ``(..., k)``, or None
+        without a per-pose block."""
+        A = self.layout.angles
+        if A is None:
+            return None
+        return A.angles(np.asarray(X, dtype=float)[..., self.layout.angle_slice])
+
+    def _flange2box(self, X):
+        """Flange targets in the box frame: ``(N, 4, 4)`` (no per-pose block) or ``(..., N, 4, 4)``
+        for ``X`` ``(..., k)``: ``slot2box @ Rz(psi) @ inv(tool)``."""
+        psi = self.pose_angles(X)
+        if psi is None:
+            return self.flange2box
+        from .toolaxis import rz
+
+        return self.slot2box @ rz(psi) @ tf.invert(self.tool)
+
+    def jacobian(self, J, pose, per_pose=None):
+        """The Jacobian of constraint rows: ``J`` ``(M, frame_size)`` the frame variables' part;
+        with a per-pose block, ``pose`` ``(M,)`` the pose each row depends on and ``per_pose``
+        ``(M,)`` the row's derivative w.r.t. that pose's angle: a sparse ``(M, k)`` (CSR), one
+        entry per row in the angle columns. Without one, ``J`` itself."""
+        A = self.layout.angles
+        if A is None:
+            return J
+        from scipy import sparse
+
+        col = A.column[np.asarray(pose, dtype=int)]
+        keep = np.flatnonzero(col >= 0)
+        Ja = sparse.csr_matrix((np.asarray(per_pose, dtype=float)[keep], (keep, col[keep])), shape=(J.shape[0], A.size))
+        return sparse.hstack([sparse.csr_matrix(J), Ja], format="csr")
+
+    def gradient(self, g, per_pose=None):
+        """A gradient ``(k,)`` from its frame part ``g`` ``(frame_size,)`` and, with a per-pose
+        block, ``per_pose`` ``(N,)`` the derivative w.r.t. each pose's own angle."""
+        A = self.layout.angles
+        if A is None:
+            return g
+        return np.concatenate([g, np.asarray(per_pose, dtype=float)[A.poses]])
+
+    def settle_angles(self, x):
+        """``x`` with the per-pose angles replaced by the reported ones at its box frame
+        (:meth:`~cellplace.optimize.toolaxis.ToolAngleFreedom.best_angles`: the largest
+        worst joint margin per pose), so that ``check`` at the frame reports the same."""
+        x = np.array(x, dtype=float)
+        A = self.layout.angles
+        if A is None:
+            return x
+        tcp2base = self.world2base @ self.box2world(x) @ self.slot2box
+        psi = self.tool_angles.best_angles(self.robot, self.configuration, tcp2base, self.tool)
+        x[self.layout.angle_slice] = psi[A.poses]
+        return x
+
+    def frozen(self, x):
+        """``(problem, x)`` without the per-pose block: the angles of ``x`` built into the
+        targets (``slot2box @ Rz(psi)``), the frame variables of ``x``. The tolerance checks
+        use it (a frame error with the angles held: conservative)."""
+        if self.layout.angles is None:
+            return self, x
+        import dataclasses
+
+        from .toolaxis import rz
+
+        x = np.asarray(x, dtype=float)
+        frame_layout = Layout([b for b in self.layout.blocks if not b.per_pose])
+        slot2box = self.slot2box @ rz(self.pose_angles(x))
+        out = dataclasses.replace(self, slot2box=slot2box, tool_angles=None, layout=frame_layout)
+        return out, x[: self.layout.frame_size]
+
+    # -- tool angles (end)
 
     @property
     def has_design_keys(self) -> bool:
@@ -116,7 +208,8 @@ class Problem:
         return self.layout.size
 
     def start(self) -> np.ndarray:
-        """The optimiser's start: the reference (C0) clipped into the bounds."""
+        """The optimiser's start: the reference (C0) clipped into the bounds (per-pose tool
+        angles: the reported ones at that frame, :meth:`settle_angles`)."""
         return self.layout.start.copy()
 
     def params(self, x) -> np.ndarray:
@@ -128,8 +221,10 @@ class Problem:
 
     def flange2base(self, X) -> np.ndarray:
         """Flange targets in the base frame ``(M, N, 4, 4)`` for variable vectors ``X`` ``(M, k)``."""
+        X = np.atleast_2d(np.asarray(X, dtype=float))
         C = self.layout.frames(X)
-        return (self.world2base @ C)[:, None] @ self.flange2box[None]
+        f2b = self.flange2box[None] if self.layout.angles is None else self._flange2box(X)
+        return (self.world2base @ C)[:, None] @ f2b
 
     def evaluate(self, x, smoothing=None, derivatives=True, reference=None) -> tuple[BranchResult, np.ndarray]:
         """Solve every pose at variables ``x``; returns the BranchResult and C.
@@ -139,6 +234,8 @@ class Problem:
         """
         frames = self.layout.block_frames(x)
         C = self.layout.frame(x, frames)
+        if self.layout.angles is not None:
+            return self._evaluate_angles(np.asarray(x, dtype=float), frames, C, smoothing, derivatives, reference)
         flange2base = self.world2base @ C @ self.flange2box
         kw = {}
         if derivatives and self.gradients == "fd":
@@ -151,6 +248,35 @@ class Problem:
             kw = {"dwcp": dwcp, "domega": domega}
         res = solve_branch(self.robot, flange2base, self.configuration, smoothing=smoothing, reference=reference, **kw)
         return self.post(res, reference), C
+
+    def _evaluate_angles(self, x, frames, C, smoothing, derivatives, reference):
+        """:meth:`evaluate` with a per-pose block (tool angles): the frame variables' directions,
+        plus one direction whose pose ``i`` part is pose ``i``'s own angle (``res.diag``)."""
+        from .toolaxis import ToolAngleFreedom, rz
+
+        psi = self.pose_angles(x)
+        tcp2base = self.world2base @ C @ self.slot2box @ rz(psi)
+        flange2base = tcp2base @ tf.invert(self.tool)
+        kw = {}
+        if derivatives and self.gradients != "fd":
+            f2b = self._flange2box(x)
+            wcp_in_box = (f2b @ self.robot.geometry.B6_inv)[:, :3, 3]
+            dwcp, dom = self.layout.tangents(x, wcp_in_box, self.world2base[:3, :3], frames)
+            wcp = (flange2base @ self.robot.geometry.B6_inv)[:, :3, 3]
+            aw, ao = ToolAngleFreedom.tangents(tcp2base, wcp)
+            has = (self.layout.angles.column >= 0)[:, None]
+            n = self.n_poses
+            kw = {
+                "dwcp": np.concatenate([dwcp, (aw * has)[None]]),
+                "domega": np.concatenate([np.broadcast_to(dom, (dom.shape[0], n, 3)), (ao * has)[None]]),
+            }
+        res = solve_branch(self.robot, flange2base, self.configuration, smoothing=smoothing, reference=reference, **kw)
+        res.tool_axis = psi
+        if derivatives and self.gradients == "fd":
+            self._fd_derivatives(x, res, smoothing)
+        elif derivatives:
+            PoseDerivatives.split(res, self.layout.frame_size)
+        return res, C
 
     # -- constraint pieces (vectorised over poses) ------------------------------------
     def joint_margins(self, extra=0.0) -> np.ndarray:
@@ -176,7 +302,11 @@ class Problem:
         if not derivatives:
             return g.ravel(), None
         dg = -(d / H)[None] * res.dq[:, :, joints]  # (k, N, J)
-        return g.ravel(), dg.reshape(dg.shape[0], -1).T
+        J = dg.reshape(dg.shape[0], -1).T
+        if self.layout.angles is not None:  # each row moves with its own pose's angle only
+            da = -(d / H) * res.diag.dq[:, joints]
+            return g.ravel(), self.jacobian(J, np.repeat(np.arange(q.shape[0]), len(joints)), da.ravel())
+        return g.ravel(), J
 
     def reach_margins(self, res, derivatives=True):
         """Smooth reach constraints ``(3N,)`` (>= 0 is reachable) and their Jacobian ``(3N, k)``.
@@ -202,15 +332,24 @@ class Problem:
             return np.concatenate([g_out, g_in, ga]), None
         dr = (a2 * L3 / np.maximum(r, 1e-9))[None] * res.dcos_elbow
         dga = res.daxis1_gap / reach**2
-        return np.concatenate([g_out, g_in, ga]), np.concatenate([-dr / reach, dr / reach, dga], axis=1).T
+        J = np.concatenate([-dr / reach, dr / reach, dga], axis=1).T
+        if self.layout.angles is not None:  # each row moves with its own pose's angle only
+            da = (a2 * L3 / np.maximum(r, 1e-9)) * res.diag.dcos_elbow
+            per = np.concatenate([-da / reach, da / reach, res.diag.daxis1_gap / reach**2])
+            return np.concatenate([g_out, g_in, ga]), self.jacobian(J, np.tile(np.arange(r.shape[0]), 3), per)
+        return np.concatenate([g_out, g_in, ga]), J
 
     def _fd_derivatives(self, x, res, smoothing):
         """Fill ``res.dq``, ``dv``, ... by central differences: 2k batched evaluations."""
         h = self.fd_step
         parts = {"q": [], "v": [], "lateral": [], "cos_elbow": [], "axis1_gap": []}
-        for i in range(len(x)):
+        k = self.layout.frame_size
+        steps = [np.eye(len(x))[i] * h for i in range(k)]
+        if self.layout.angles is not None:  # every angle at once: each moves its own pose only
             e = np.zeros(len(x))
-            e[i] = h
+            e[self.layout.angle_slice] = h
+            steps.append(e)
+        for e in steps:
             plus = self.evaluate(x + e, smoothing, derivatives=False, reference=res.q)[0]
             minus = self.evaluate(x - e, smoothing, derivatives=False, reference=res.q)[0]
             for key, out in parts.items():
@@ -220,10 +359,13 @@ class Problem:
         res.dlateral = np.stack(parts["lateral"])
         res.dcos_elbow = np.stack(parts["cos_elbow"])
         res.daxis1_gap = np.stack(parts["axis1_gap"])
+        if self.layout.angles is not None:
+            PoseDerivatives.split(res, k)
 
     def wrap_angles(self, x) -> np.ndarray:
-        """Angles moved by whole turns to lie nearest C0's, where the bounds allow."""
-        return self.layout.wrap(x)
+        """Angles moved by whole turns to lie nearest C0's, where the bounds allow; per-pose
+        tool angles settled to the reported ones at the frame (:meth:`settle_angles`)."""
+        return self.settle_angles(self.layout.wrap(x))
 
     def distance(self, x) -> float:
         """Weighted distance to C0 (m), angles counted with ``angle_scale``."""
@@ -280,7 +422,7 @@ def exact_status(problem: Problem, x):
     if hasattr(problem, "exact"):
         return problem.exact(x)
     C = problem.box2world(x)
-    flange2base = problem.world2base @ C @ problem.flange2box
+    flange2base = problem.flange2base(np.asarray(x, dtype=float)[None])[0]
     res = problem.post(solve_branch(problem.robot, flange2base, problem.configuration))
     q = res.q
     r = problem.robot
@@ -326,7 +468,8 @@ def pose_feasible(problem: Problem, x) -> np.ndarray:
     if hasattr(problem, "pose_ok"):  # a cell (optimize/cell.py): several stations and configurations
         return problem.pose_ok(x)
     C = problem.box2world(x)
-    res = problem.post(solve_branch(problem.robot, problem.world2base @ C @ problem.flange2box, problem.configuration))
+    F = problem.flange2base(np.asarray(x, dtype=float)[None])[0]
+    res = problem.post(solve_branch(problem.robot, F, problem.configuration))
     r = problem.robot
     margin = r.worst_margin(res.q)[0]
     ok = (res.status != kin.OUT_OF_REACH) & r.within_limits(res.q) & (margin >= problem.min_margin - 1e-9)

@@ -44,8 +44,8 @@ def _subset(problem: Problem):
 
 def _feasible_on(problem, X, extra, poses):
     """feasible_many on the poses ``poses`` only (a sub-problem sharing everything else)."""
-    if poses.size >= problem.n_poses:
-        return feasible_many(problem, X, extra)
+    if poses.size >= problem.n_poses or getattr(problem.layout, "angles", None) is not None:
+        return feasible_many(problem, X, extra)  # (per-pose tool angles: every pose, no sub-problem)
     import copy
 
     sub = copy.copy(problem)

@@ -270,6 +270,8 @@ def check_tolerance(problem, x, delta, samples=VERIFY_SAMPLES, seed=0, model=Non
     uniform points inside it (frames that coincide are checked once). ``model`` (a
     :class:`Sensitivity` at ``x``) only orders the frames, likeliest failure first: the
     verdict is the exact check of every frame whatever the order."""
+    if hasattr(problem, "frozen"):  # per-pose tool angles: held at x's values (conservative)
+        problem, x = problem.frozen(x)
     D = unit_samples(samples, seed) * np.asarray(delta, dtype=float)
     D = np.vstack([np.zeros(6), np.unique(D, axis=0)])
     if model is not None:
@@ -308,6 +310,8 @@ def held_tolerance(
     the same at every t, so the boundary is exact for them: at ``held`` every checked frame
     passes, at ``beyond`` one fails. ``held = 0`` with the nominal failure if ``x`` itself
     is infeasible."""
+    if hasattr(problem, "frozen"):  # per-pose tool angles: held at x's values (conservative)
+        problem, x = problem.frozen(x)
     checks = 0
     c0 = check_tolerance(problem, x, np.zeros(6), 0, seed)
     checks += 1

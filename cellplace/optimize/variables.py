@@ -12,6 +12,12 @@ reach the phases.
 
 A new kind of freedom is one new block class (plus its tangent test); see
 ``tests/test_optimize_package.py`` for a z offset block written in the test only.
+
+Per-pose blocks (``per_pose = True``, :class:`ToolAngles`) are not part of the frame
+chain: each of their variables moves one pose only (a rotation of that pose's target),
+so their derivatives are one direction per block whose pose ``i`` component is the
+derivative of pose ``i`` w.r.t. its own variable (a diagonal, never an N x N block).
+They come last in a layout, after every frame block.
 """
 
 from __future__ import annotations
@@ -23,7 +29,7 @@ import numpy as np
 from .. import transforms as tf
 from .constants import PARAMS
 
-__all__ = ["Block", "BoxPose", "Layout"]
+__all__ = ["Block", "BoxPose", "Layout", "PoseDerivatives", "ToolAngles"]
 
 
 class Block:
@@ -37,6 +43,8 @@ class Block:
     start: np.ndarray
     reference: np.ndarray
     weights: np.ndarray
+    #: True for a block of per-pose variables (not part of the frame chain)
+    per_pose: bool = False
 
     def frame(self, values: np.ndarray) -> np.ndarray:
         """``parent <- child`` ``(4, 4)`` at ``values`` ``(size,)``."""
@@ -117,6 +125,79 @@ class BoxPose(Block):
         return x
 
 
+class PoseDerivatives:
+    """The derivatives of every pose w.r.t. its own per-pose variable (a diagonal): ``dq``
+    ``(N, 6)``, ``dv``, ``dlateral``, ``dcos_elbow``, ``daxis1_gap`` ``(N,)``, as the
+    rows of :class:`~cellplace.virtual.BranchResult`'s derivative arrays (0 for a pose
+    without a variable). ``BranchResult.diag`` holds it when the layout has a per-pose block."""
+
+    __slots__ = ("dq", "dv", "dlateral", "dcos_elbow", "daxis1_gap")
+
+    def __init__(self, dq, dv, dlateral, dcos_elbow, daxis1_gap):
+        self.dq, self.dv, self.dlateral, self.dcos_elbow, self.daxis1_gap = dq, dv, dlateral, dcos_elbow, daxis1_gap
+
+    @classmethod
+    def split(cls, res, k):
+        """Move row ``k`` (the per-pose direction) of ``res``'s derivative arrays into
+        ``res.diag``; ``res.dq`` etc. keep the ``k`` frame rows."""
+        names = ("dq", "dv", "dlateral", "dcos_elbow", "daxis1_gap")
+        res.diag = cls(*(getattr(res, n)[k] for n in names))
+        for n in names:
+            setattr(res, n, getattr(res, n)[:k])
+        return res
+
+
+class ToolAngles(Block):
+    """One angle psi (rad) per pose with a ``tool_axis``: the pose's TCP target becomes
+    ``target @ Rz(psi)``, a rotation about the TCP's own z (an off-axis TCP: the wrist
+    centre moves, so the optimiser carries psi). ``poses`` ``(n,)`` the indices of the
+    poses with the freedom, ``bounds`` ``(n, 2)`` (a ``free`` pose: ``(-inf, inf)``,
+    reported wrapped into [-pi, pi)), ``n_poses`` all poses. The start (and the reference)
+    is 0 clipped into the bounds; the distance does not count the angles (weight 0)."""
+
+    per_pose = True
+
+    def __init__(self, poses, bounds, n_poses: int):
+        self.poses = np.asarray(poses, dtype=int).reshape(-1)
+        self.size = int(self.poses.size)
+        self.n_poses = int(n_poses)
+        self.names = tuple(f"psi{i}" for i in self.poses)
+        self.bounds = np.asarray(bounds, dtype=float).reshape(self.size, 2)
+        self.start = np.clip(np.zeros(self.size), self.bounds[:, 0], self.bounds[:, 1])
+        self.reference = self.start.copy()
+        self.weights = np.zeros(self.size)
+        #: ``(n_poses,)`` the variable of each pose within the block, -1 for a pose without one
+        self.column = np.full(self.n_poses, -1, dtype=int)
+        self.column[self.poses] = np.arange(self.size)
+
+    def angles(self, values) -> np.ndarray:
+        """psi of every pose ``(..., n_poses)`` for ``values`` ``(..., size)`` (0 for poses without one)."""
+        values = np.asarray(values, dtype=float)
+        out = np.zeros(values.shape[:-1] + (self.n_poses,))
+        out[..., self.poses] = values
+        return out
+
+    def frame(self, values):
+        return np.eye(4)
+
+    def frames(self, V):
+        return np.broadcast_to(np.eye(4), (np.shape(V)[0], 4, 4)).copy()
+
+    def tangents(self, values, frame, points, rot):
+        raise TypeError("a per-pose block has no frame tangents: see Problem.evaluate")
+
+    def wrap(self, values):
+        """A free angle (unbounded) into [-pi, pi); a bounded one by whole turns into its bounds."""
+        x = np.array(values, dtype=float)
+        lo, hi = self.bounds[:, 0], self.bounds[:, 1]
+        free = ~np.isfinite(lo) | ~np.isfinite(hi)
+        w = np.remainder(x + np.pi, 2 * np.pi) - np.pi
+        lo_f = np.where(free, -np.pi, lo)
+        inside = lo_f + np.remainder(x - lo_f, 2 * np.pi)
+        kept = np.where((x >= lo) & (x <= hi), x, np.where(inside <= hi, inside, x))
+        return np.where(free, w, kept)
+
+
 class Layout:
     """Blocks stacked into one variable vector; the frame chain ``world <- blocks[0] <- ... <- blocks[-1]``."""
 
@@ -133,6 +214,18 @@ class Layout:
         self.start = np.concatenate([b.start for b in self.blocks])
         self.reference = np.concatenate([b.reference for b in self.blocks])
         self.weights = np.concatenate([b.weights for b in self.blocks])
+        per_pose = [b.per_pose for b in self.blocks]
+        if True in per_pose and not all(per_pose[per_pose.index(True) :]):
+            raise ValueError("per-pose blocks (ToolAngles) come last in a layout, after every frame block")
+        if sum(per_pose) > 1:
+            raise ValueError("a layout takes at most one per-pose block")
+        if all(per_pose):
+            raise ValueError("a layout needs a frame block (BoxPose) besides its per-pose block")
+        #: the variables of the frame blocks are ``x[:frame_size]``; the per-pose block follows
+        self.frame_size = int(sum(b.size for b in self.blocks if not b.per_pose))
+        #: the per-pose block (:class:`ToolAngles`) or None, and its slice of the vector
+        self.angles = next((b for b in self.blocks if b.per_pose), None)
+        self.angle_slice = self.slices[-1] if self.angles is not None else slice(self.size, self.size)
 
     def split(self, x) -> list:
         """The values of every block (a list of arrays, one per block)."""
@@ -174,8 +267,9 @@ class Layout:
         return out
 
     def tangents(self, x, points_in_box, world2base_rot, frames=None):
-        """``dwcp`` ``(size, N, 3)`` and ``domega`` ``(size, 1, 3)`` in the base frame of the
-        points ``(N, 3)`` given in the box frame (the last block's child frame)."""
+        """``dwcp`` ``(frame_size, N, 3)`` and ``domega`` ``(frame_size, 1, 3)`` in the base frame of the
+        points ``(N, 3)`` given in the box frame (the last frame block's child frame): the
+        frame blocks' variables only (a per-pose block's direction is the problem's)."""
         values = self.split(x)
         frames = self.block_frames(x) if frames is None else frames
         n = len(self.blocks)
@@ -188,10 +282,12 @@ class Layout:
         dwcp, dom = [], []
         rot = world2base_rot
         for i, b in enumerate(self.blocks):
+            if b.per_pose:  # its own per-pose direction (Problem.evaluate); identity in the chain
+                continue
             dw, do = b.tangents(values[i], frames[i], pts[i], rot)
             dwcp.append(dw)
             dom.append(do)
             rot = rot @ frames[i][:3, :3]
-        if n == 1:
+        if len(dwcp) == 1:
             return dwcp[0], dom[0][:, None, :]
         return np.concatenate(dwcp), np.concatenate(dom)[:, None, :]

@@ -1,0 +1,321 @@
+"""tool_axis with the TCP off the flange axis: one optimiser variable per pose (ToolAngles)."""
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+from conftest import hand_frame, weiss_with_limits
+
+from cellplace import kinematics as kin
+from cellplace.check import check, csv_columns, csv_rows, verify
+from cellplace.cli import cli
+from cellplace.documents import check_document
+from cellplace.errors import InputError
+from cellplace.job import load_job
+from cellplace.optimize import exact_status, optimize, optimize_job, problem_from_job
+from cellplace.optimize.constraints import manipulability_and_gradient
+from cellplace.optimize.objectives import VirtualDistance
+from cellplace.optimize.toolaxis import ToolAngleFreedom, ToolAxis, rz, wrap_pi
+from cellplace.optimize.variables import BoxPose, Layout, ToolAngles
+
+Q6 = 20  # deg: joint 6 limited to +-20
+#: an L-shaped gripper: the TCP 120 mm beside the flange axis
+OFFSET_TOOL = "{xyz: [0, 120, 100], abc: [0, 0, 0]}"
+#: the TCP on a tilted tool: z 30 deg from the flange z
+TILTED_TOOL = "{xyz: [0, 0, 150], abc: [0, 30, 0]}"
+
+JOB = """\
+robot: tight.yaml
+box: {{layout: grid, counts: [3, 4], spacing: [50, 50]}}
+tcp2slot: {{xyz: [0, 0, 0], abc: [0, 180, 0]}}
+{operations}
+tool: {tool}
+frame: {{xyz: [{x}, -125, 0], abc: [70, 0, 0]}}
+optimize:
+  variables: [x, y, z]
+  bounds: {{x: [200, 1300], y: [-400, 400], z: [-100, 100]}}
+{extra}
+"""
+
+
+@pytest.fixture
+def make_job(write_file):
+    write_file("tight.yaml", weiss_with_limits([-180] * 5 + [-Q6], [180] * 5 + [Q6]))
+
+    def make(axis=None, tool=OFFSET_TOOL, x=350, extra="", name="job.yaml", ops=None):
+        if ops is None:
+            ops = "" if axis is None else f"operations:\n  - {{name: grasp, tool_axis: {axis}}}"
+        text = JOB.format(operations=ops, tool=tool, x=x, extra=extra)
+        return load_job(write_file(name, text))
+
+    return make
+
+
+# ---- the block --------------------------------------------------------------------------
+
+
+def test_tool_angles_block_and_layout():
+    box = BoxPose(np.zeros(6), (0, 1), [[-1, 1], [-1, 1]])
+    blk = ToolAngles([1, 3], [[-np.inf, np.inf], [-0.5, 0.5]], n_poses=4)
+    lay = Layout([box, blk])
+    assert lay.size == 4 and lay.frame_size == 2 and lay.angles is blk
+    assert lay.names == ("x", "y", "psi1", "psi3")
+    np.testing.assert_array_equal(lay.weights[2:], 0.0)  # the distance to C0 ignores the angles
+    np.testing.assert_array_equal(blk.column, [-1, 0, -1, 1])
+    np.testing.assert_array_equal(blk.angles([0.3, -0.2]), [0.0, 0.3, 0.0, -0.2])
+    np.testing.assert_array_equal(blk.angles(np.array([[0.3, -0.2], [1, 2]]))[1], [0, 1, 0, 2])
+    # the chain ignores the per-pose block
+    x = np.array([0.1, 0.2, 0.3, 0.4])
+    np.testing.assert_allclose(lay.frame(x), box.frame(x[:2]))
+    dw, do = lay.tangents(x, np.zeros((4, 3)), np.eye(3))
+    assert dw.shape == (2, 4, 3) and do.shape == (2, 1, 3)
+    # wrap: the free angle into [-pi, pi), the bounded one kept
+    np.testing.assert_allclose(blk.wrap([3 * np.pi / 2, 0.4]), [-np.pi / 2, 0.4])
+    with pytest.raises(ValueError, match="come last"):
+        Layout([blk, box])
+    with pytest.raises(ValueError, match="frame block"):
+        Layout([blk])
+
+
+def test_rz_is_the_hand_written_rotation():
+    for a in (-2.0, 0.0, 0.7, 3.0):
+        np.testing.assert_allclose(rz(a), hand_frame(abc_deg=(np.degrees(a), 0, 0)), atol=1e-15)
+
+
+def test_off_axis_tools_get_the_variable_block(make_job):
+    for tool in (OFFSET_TOOL, TILTED_TOOL):
+        job = make_job("free", tool=tool)
+        assert isinstance(ToolAxis.for_job(job), ToolAngleFreedom)
+        problem = problem_from_job(job)
+        assert problem.tool_axis is None and problem.layout.angles is not None
+        assert problem.n_vars == 3 + job.slot2box.shape[0]
+
+
+# ---- derivatives ------------------------------------------------------------------------
+
+
+def _point(problem, seed, x_box):
+    rng = np.random.default_rng(seed)
+    x = problem.start().copy()
+    x[:3] = x_box
+    sl = problem.layout.angle_slice
+    x[sl] = np.clip(x[sl] + rng.uniform(-0.6, 0.6, x[sl].shape), *problem.layout.bounds[sl].T)
+    return x
+
+
+@pytest.mark.parametrize("tool", [OFFSET_TOOL, TILTED_TOOL])
+@pytest.mark.parametrize("smoothing", [1e-3, None])
+@pytest.mark.parametrize("x_box", [(0.6, -0.1, 0.02), (1.25, 0.1, 0.0)])  # in reach / partly out of it
+def test_angle_derivatives_against_central_differences(make_job, tool, smoothing, x_box):
+    problem = problem_from_job(make_job("free", tool=tool))
+    x = _point(problem, 3, x_box)
+    res, _ = problem.evaluate(x, smoothing=smoothing)
+    fd = dataclasses.replace(problem, gradients="fd")
+    res_fd, _ = fd.evaluate(x, smoothing=smoothing)
+    assert np.allclose(res.q, res_fd.q)
+    for name in ("dq", "dv", "dlateral", "dcos_elbow", "daxis1_gap"):
+        np.testing.assert_allclose(getattr(res, name), getattr(res_fd, name), atol=2e-6, err_msg=name)
+        np.testing.assert_allclose(getattr(res.diag, name), getattr(res_fd.diag, name), atol=2e-6, err_msg=name)
+    assert np.abs(res.diag.dq).max() > 0.1  # the angles move the joints
+    if x_box[0] > 1.0:
+        assert np.abs(res.diag.dv).max() > 1e-3  # and the virtual axis where a pose is out of reach
+
+
+def _fd_jacobian(fun, x, h=1e-6):
+    cols = []
+    for i in range(x.size):
+        e = np.zeros(x.size)
+        e[i] = h
+        cols.append((fun(x + e) - fun(x - e)) / (2 * h))
+    return np.stack(cols, axis=-1)
+
+
+@pytest.mark.parametrize("axis", ["free", "[-60, 60]"])
+def test_constraint_jacobians_and_gradients_against_central_differences(make_job, axis):
+    """Every row the optimiser sees, with the angle columns, against differences of its values."""
+    problem = problem_from_job(make_job(axis, extra="  min_margin: 2"))
+    x = _point(problem, 5, (0.9, -0.05, 0.01))
+    res, _ = problem.evaluate(x, smoothing=1e-3)
+    ref = res.q
+
+    def at(xx):
+        return problem.evaluate(xx, smoothing=1e-3, derivatives=False, reference=ref)[0]
+
+    g, J = problem.limit_margins(res, all_joints=True)
+    np.testing.assert_allclose(
+        J.toarray(),
+        _fd_jacobian(lambda xx: problem.limit_margins(at(xx), all_joints=True, derivatives=False)[0], x),
+        atol=1e-5,
+    )
+    g, J = problem.reach_margins(res)
+    np.testing.assert_allclose(
+        J.toarray(), _fd_jacobian(lambda xx: problem.reach_margins(at(xx), derivatives=False)[0], x), atol=1e-5
+    )
+    m, dm = manipulability_and_gradient(problem, res)
+    np.testing.assert_allclose(
+        dm.toarray(),
+        _fd_jacobian(lambda xx: manipulability_and_gradient(problem, at(xx), derivative=False), x),
+        atol=1e-5,
+    )
+
+    class Cache:
+        def __init__(self):
+            self.problem = problem
+
+        def get(self, xx):
+            return problem.evaluate(xx, smoothing=1e-3)[0]
+
+    obj = VirtualDistance(problem, Cache(), {"njev": 0})
+    np.testing.assert_allclose(obj.jac(x), _fd_jacobian(lambda xx: np.array(obj.fun(xx)), x), rtol=1e-5, atol=1e-8)
+    # sparse: each row touches its own pose's angle only
+    nnz = (J.toarray()[:, problem.layout.angle_slice] != 0).sum(axis=1)
+    assert nnz.max() == 1
+
+
+def test_jacobians_stay_sparse_for_1000_poses(make_job):
+    job = make_job("free", ops=None)
+    problem = problem_from_job(job)
+    big = dataclasses.replace(
+        problem, slot2box=np.tile(problem.slot2box, (84, 1, 1))[:1000], tool_angles=ToolAngleFreedom.of(["free"] * 1000)
+    )
+    assert big.n_vars == 1003
+    x = big.start()
+    res, _ = big.evaluate(x, smoothing=1e-3)
+    g, J = big.limit_margins(res, all_joints=True)
+    assert J.shape == (6000, 1003) and J.nnz <= 6000 * 4  # three frame columns and one angle per row
+    assert res.dq.shape == (3, 1000, 6) and res.diag.dq.shape == (1000, 6)
+
+
+# ---- the reported angles -----------------------------------------------------------------
+
+
+@pytest.mark.parametrize("tool", [OFFSET_TOOL, TILTED_TOOL])
+def test_reported_angles_reproduce_every_pose_through_the_forward_transform(make_job, tool):
+    res = check(make_job("free", tool=tool))
+    job = res.job
+    assert res.tool_axis is not None and not np.allclose(res.tool_axis, 0.0)
+    reached = kin.fk_tcp(job.robot, res.q, job.tool)
+    for i in range(res.n):
+        want = res.tcp2base[i] @ hand_frame(abc_deg=(np.degrees(res.tool_axis[i]), 0, 0))
+        np.testing.assert_allclose(reached[i], want, atol=1e-9)
+
+
+def test_the_angle_rule_is_the_best_margin_on_a_fine_scan(make_job):
+    """best_angles against a brute-force scan of 3600 angles per pose: no worse worst margin."""
+    job = make_job("[-150, 60]")
+    res = check(job)
+    spec = ToolAxis.for_job(job)
+    psi = np.linspace(np.radians(-150), np.radians(60), 3600)
+    tool_inv = np.linalg.inv(job.tool)
+    best_scan = []
+    for i in range(res.n):
+        F = res.tcp2base[i] @ rz(psi) @ tool_inv
+        q = kin.ik(job.robot, F @ job.tool, job.tool).q[:, job.configuration]
+        ok = kin.ik(job.robot, F @ job.tool, job.tool).status[:, job.configuration] != kin.OUT_OF_REACH
+        m = np.where(ok, job.robot.worst_margin(q)[0], -np.inf)
+        best_scan.append(m.max())
+    assert np.all(res.margin_min >= np.array(best_scan) - 1e-9)
+    assert np.all((res.tool_axis >= spec.lo - 1e-12) & (res.tool_axis <= spec.hi + 1e-12))
+
+
+def test_free_angles_make_c0_feasible_and_outputs_report_them(make_job, runner):
+    nominal = check(make_job())
+    assert not nominal.feasible.any()  # joint 6 beyond +-20 deg at every pose
+    res = check(make_job("free"))
+    assert res.all_feasible and verify(res.job, res)
+    doc = check_document(res)
+    assert [p["tool_axis_deg"] for p in doc["poses"]] == pytest.approx(np.degrees(res.tool_axis), abs=1e-8)
+    assert csv_columns(res)[-1] == "tool_axis_deg"
+    assert [float(r[-1]) for r in csv_rows(res)] == pytest.approx(np.degrees(res.tool_axis), abs=1e-5)
+    out = runner.invoke(cli, ["check", str(res.job.file)])
+    assert out.exit_code == 0 and "tool axis" in out.output
+
+
+def test_only_the_operations_with_the_key_turn(make_job):
+    ops = (
+        "operations:\n  - {name: grasp, tool_axis: free}\n  - {name: place, offset: {xyz: [0, 0, 30], abc: [0, 0, 0]}}"
+    )
+    job = make_job(ops=ops)
+    problem = problem_from_job(job)
+    assert problem.layout.angles.size == job.slot2box.shape[0] // 2
+    res = check(job)
+    np.testing.assert_array_equal(res.tool_axis[job.operation == 1], 0.0)
+    assert not np.allclose(res.tool_axis[job.operation == 0], 0.0)
+
+
+# ---- the optimiser -----------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("solver", ["slsqp", "trust-constr"])
+def test_a_job_infeasible_without_the_freedom_becomes_feasible_with_it(make_job, solver):
+    extra = f"  solver: {solver}"
+    job0 = make_job(x=1000, extra=extra, name="fixed.yaml")
+    r0 = optimize(problem_from_job(job0), solver="slsqp")
+    assert not r0.feasible and not verify(job0, check(job0, r0.frame))
+    job = make_job("free", x=1000, extra=extra)
+    assert not check(job).all_feasible  # C0 out of reach: the optimiser has to move the box
+    r = optimize_job(job)
+    after = check(job, r.frame)
+    assert r.feasible and r.verdict == "feasible"
+    assert verify(job, after), after.summary()
+    assert r.distance > 0.1
+    # the result's angles are the reported ones, and the exact check agrees on every joint
+    problem = problem_from_job(job)
+    np.testing.assert_allclose(problem.pose_angles(r.x), after.tool_axis, atol=1e-12)
+    feasible, _, _, q = exact_status(problem, r.x)
+    assert feasible and np.allclose(q, after.q, atol=1e-9)
+    assert r.tolerance is not None and r.tolerance.held >= 0  # reported, with the angles fixed
+
+
+def test_an_interval_is_kept_by_the_optimiser(make_job):
+    job = make_job("[-60, 60]", x=1000)
+    r = optimize_job(job)
+    after = check(job, r.frame)
+    assert r.feasible and verify(job, after)
+    assert np.all(np.abs(after.tool_axis) <= np.radians(60) + 1e-12)
+
+
+@pytest.mark.parametrize("objective", ["feasibility", "margin", "manipulability"])
+def test_the_other_objectives_run_with_the_block(make_job, objective):
+    job = make_job("free", x=1000)
+    r = optimize(problem_from_job(job), objective=objective, maxiter=60)
+    assert r.feasible
+    assert verify(job, check(job, r.frame))
+    if objective == "margin":  # away from the boundary: the held tolerance (angles fixed) is positive
+        assert r.tolerance.held > 0
+
+
+def test_keys_that_do_not_combine_are_refused(make_job):
+    for extra, key in [
+        ("  continuity: true", "continuity"),
+        ("  tolerance: {xyz: [1, 1, 1], abc: [0.1, 0.1, 0.1]}", "tolerance"),
+        ("  reach_margin: 10", "reach_margin"),
+        ("  min_wrist: 5", "min_wrist"),
+        ("  objective: robust", "objective"),
+    ]:
+        with pytest.raises(InputError, match="off the flange axis") as err:
+            make_job("free", extra=extra)
+        assert key in err.value.key
+    # on the flange axis the closed form still takes them
+    make_job("free", tool="{xyz: [0, 0, 100], abc: [0, 0, 0]}", extra="  reach_margin: 10")
+
+
+def test_the_robust_option_is_refused(make_job):
+    job = make_job("free")
+    with pytest.raises(InputError, match="off the flange axis"):
+        optimize_job(job, objective="robust")
+
+
+def test_wrap_of_free_angles():
+    assert wrap_pi(np.pi) == pytest.approx(-np.pi)
+
+
+def test_json_of_optimize_reports_the_angles(make_job, runner, tmp_path):
+    job = make_job("free", x=1000)
+    out = runner.invoke(cli, ["optimize", str(job.file), "--json", "--no-timing", "--starts", "0"])
+    assert out.exit_code == 0, out.output
+    doc = json.loads(out.output)
+    assert doc["feasible"] is True
+    text = json.dumps(doc)
+    assert "tool_axis_deg" in text
