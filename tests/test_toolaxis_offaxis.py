@@ -301,10 +301,27 @@ def test_keys_that_do_not_combine_are_refused(make_job):
     make_job("free", tool="{xyz: [0, 0, 100], abc: [0, 0, 0]}", extra="  reach_margin: 10")
 
 
-def test_the_robust_option_is_refused(make_job):
-    job = make_job("free")
+def test_the_robust_option_is_refused(make_job, runner):
+    job = make_job("free", x=1000)
     with pytest.raises(InputError, match="off the flange axis"):
         optimize_job(job, objective="robust")
+    out = runner.invoke(cli, ["optimize", str(job.file), "--objective", "robust"])
+    assert out.exit_code == 2 and "off the flange axis" in out.output
+
+
+def test_the_global_stage_runs_with_the_angles_settled_per_start(make_job):
+    from cellplace.job import SearchSpec
+    from cellplace.optimize import search_starts
+
+    job = make_job("free", x=1000)
+    problem = problem_from_job(job)
+    budget = SearchSpec(starts=4, candidates=256)
+    X, scores = search_starts(problem, budget)
+    assert X.shape[0] >= 1 and X.shape[1] == problem.n_vars
+    for x in X:  # each start's angles are the reported ones at its frame
+        np.testing.assert_allclose(x, problem.settle_angles(x), atol=1e-12)
+    r = optimize_job(job, search=budget)
+    assert r.search["skipped"] is None and r.starts == 1 + X.shape[0]
 
 
 def test_wrap_of_free_angles():

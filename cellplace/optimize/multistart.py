@@ -66,7 +66,7 @@ def search_starts(problem: Problem, budget: SearchSpec):
     Needs the default layout (one :class:`BoxPose` block); ``(empty, empty)`` otherwise.
     """
     k = problem.n_vars
-    blocks = problem.layout.blocks
+    blocks = [b for b in problem.layout.blocks if not b.per_pose]  # tool angles: see below
     if budget.starts <= 0 or len(blocks) != 1 or not isinstance(blocks[0], BoxPose):
         return np.zeros((0, k)), np.zeros(0)
     box = blocks[0]
@@ -84,6 +84,9 @@ def search_starts(problem: Problem, budget: SearchSpec):
         n_starts=budget.starts,
         seed=budget.seed,
     )
+    if problem.layout.angles is not None:  # per-pose tool angles: scored at 0, then settled per start
+        pad = np.zeros((X.shape[0], problem.layout.angles.size))
+        X = np.stack([problem.settle_angles(x) for x in np.hstack([X, pad])]).reshape(-1, k)
     d = np.sqrt(np.sum(((X - problem.start()) * problem.weights) ** 2, axis=1))
     keep = d > SAME_START
     return X[keep], scores[keep]
@@ -111,7 +114,7 @@ def _labelled(progress, i, n):
 def _skip_reason(first, objective, budget, problem):
     if budget.starts <= 0:
         return "starts: 0 (the local method from C0 only)"
-    blocks = problem.layout.blocks
+    blocks = [b for b in problem.layout.blocks if not b.per_pose]
     if len(blocks) != 1 or not isinstance(blocks[0], BoxPose):
         return "the global stage needs the default layout (one BoxPose block)"
     if objective == "nearest" and first.status == rs.START_FEASIBLE:
