@@ -64,7 +64,7 @@ class Problem:
     tool_axis: Any = None
     #: the same off the flange axis (:class:`~cellplace.optimize.toolaxis.ToolAngleFreedom`, also
     #: accepted as ``tool_axis``): one optimiser variable per pose, a ToolAngles block at the
-    #: end of the layout (tool_axis.md / docs/job-files.md, "Tool axis")
+    #: end of the layout (docs/job-files.md, "Tool axis")
     tool_angles: Any = None
     #: cell constraints (:class:`~cellplace.optimize.keepout.CellLimits`) or None
     cell: Any = None
