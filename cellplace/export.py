@@ -278,6 +278,11 @@ def prepare(job, box2world=None, configuration=None, generated=None):
         )
     box2world = res.box2world
     box2base = tf.invert(job.base2world) @ box2world
+    tcp2box, tcp2base = np.asarray(job.slot2box, dtype=float), res.tcp2base
+    if res.tool_axis is not None:  # tool_axis: the targets turned by the chosen angle, as the joints reach them
+        from .optimize.toolaxis import rz
+
+        tcp2box, tcp2base = tcp2box @ rz(res.tool_axis), tcp2base @ rz(res.tool_axis)
     if generated is None:
         generated = _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")
     return ExportData(
@@ -287,8 +292,8 @@ def prepare(job, box2world=None, configuration=None, generated=None):
         box2base=box2base,
         base2world=np.asarray(job.base2world, dtype=float),
         tool=np.asarray(job.tool, dtype=float),
-        tcp2box=np.asarray(job.slot2box, dtype=float),
-        tcp2base=res.tcp2base,
+        tcp2box=tcp2box,
+        tcp2base=tcp2base,
         # joints as printed (6 decimals in deg): S/T, quadrants and turn numbers derive from
         # the values in the file, so a joint printed as 0.000000 never sets a 'negative' bit
         q=np.round(res.q / DEG, 6) * DEG + 0.0,

@@ -336,3 +336,16 @@ def test_json_of_optimize_reports_the_angles(make_job, runner, tmp_path):
     assert doc["feasible"] is True
     text = json.dumps(doc)
     assert "tool_axis_deg" in text
+
+
+@pytest.mark.parametrize("tool", [OFFSET_TOOL, "{xyz: [0, 0, 100], abc: [0, 0, 0]}"])
+def test_export_writes_the_turned_targets_the_joints_reach(make_job, tool):
+    """Off the axis and on it (closed form): the exported Cartesian target of every pose is
+    the one its exported joints reach, ``target @ Rz(psi)``."""
+    from cellplace.export import prepare
+
+    job = make_job("free", tool=tool)
+    data = prepare(job, generated="2000-01-01T00:00:00Z")
+    reached = kin.fk_tcp(job.robot, data.q, job.tool)
+    np.testing.assert_allclose(reached, data.tcp2base, atol=1e-6)  # joints printed to 1e-6 deg
+    np.testing.assert_allclose(data.box2base @ data.tcp2box, data.tcp2base, atol=1e-12)
