@@ -349,3 +349,39 @@ def test_export_writes_the_turned_targets_the_joints_reach(make_job, tool):
     reached = kin.fk_tcp(job.robot, data.q, job.tool)
     np.testing.assert_allclose(reached, data.tcp2base, atol=1e-6)  # joints printed to 1e-6 deg
     np.testing.assert_allclose(data.box2base @ data.tcp2box, data.tcp2base, atol=1e-12)
+
+
+def test_min_margin_counts_in_the_angle_rule_and_check_agrees(write_file):
+    """With optimize.min_margin the rule ranks the joints' slack beyond it: the optimiser's
+    verdict and check's (verify) agree, and every joint keeps the margin."""
+    write_file("wide4.yaml", weiss_with_limits([-180, -180, -180, -200, -180, -Q6], [180, 180, 180, 200, 180, Q6]))
+    text = JOB.format(
+        operations="operations:\n  - {name: grasp, tool_axis: free}", tool=OFFSET_TOOL, x=1000, extra="  min_margin: 3"
+    ).replace("robot: tight.yaml", "robot: wide4.yaml")
+    job = load_job(write_file("margin.yaml", text))
+    r = optimize_job(job)
+    after = check(job, r.frame)
+    assert r.feasible and verify(job, after)
+    assert after.margin_min.min() >= np.radians(3) - 1e-9
+    problem = problem_from_job(job)
+    np.testing.assert_allclose(problem.pose_angles(r.x), after.tool_axis, atol=1e-12)
+
+
+def test_the_angle_rule_ranks_the_slack_beyond_min_margin(make_job):
+    """Near the reach edge the joint margin trades against the reach margin: without
+    min_margin the rule balances the two (q6 keeps about 1 deg at pose (1,0)); with
+    min_margin 1.5 deg it keeps q6 1.5 deg inside wherever the pose allows it."""
+    job = make_job("free", x=1000)
+    problem = problem_from_job(job)
+    x = np.r_[0.6918, -0.1158, -0.031, np.zeros(problem.layout.angles.size)]
+    T = problem.world2base @ problem.box2world(x) @ problem.slot2box
+    spec = ToolAxis.for_job(job)
+
+    def q6_margin(min_margin):
+        psi = spec.best_angles(job.robot, 0, T, job.tool, min_margin)
+        q = kin.ik(job.robot, T @ rz(psi), job.tool).q[:, 0]
+        return np.degrees(np.minimum(q - job.robot.lower, job.robot.upper - q)[:, 5])
+
+    plain, strict = q6_margin(0.0), q6_margin(np.radians(1.5))
+    assert plain[4] < 1.5 <= strict[4]
+    assert np.all(strict >= np.minimum(plain, 1.5) - 1e-6)  # never worse where 1.5 deg was out of reach

@@ -171,7 +171,7 @@ class Problem:
         if A is None:
             return x
         tcp2base = self.world2base @ self.box2world(x) @ self.slot2box
-        psi = self.tool_angles.best_angles(self.robot, self.configuration, tcp2base, self.tool)
+        psi = self.tool_angles.best_angles(self.robot, self.configuration, tcp2base, self.tool, self.min_margin)
         x[self.layout.angle_slice] = psi[A.poses]
         return x
 

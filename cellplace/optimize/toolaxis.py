@@ -265,13 +265,15 @@ class ToolAngleFreedom:
         z = tcp2base[:, :3, 2]
         return np.cross(z, wcp - tcp2base[:, :3, 3]), z
 
-    def best_angles(self, robot, configuration, tcp2base, tool):
+    def best_angles(self, robot, configuration, tcp2base, tool, min_margin=0.0):
         """Per pose ``(N,)`` rad the angle in its interval with the largest worst margin (the
         six joints' distances to their limits, rad, and the wrist centre's distance from the
         stretched or folded arm per unit of reach; exact transform in ``configuration``); ties (within :data:`TIE`) go
         to the larger second-worst margin, and so on (leximin), then to the angle nearest 0
         (clipped into the interval); a pose out of reach for every angle: the one nearest the
-        workspace. 0 for poses without the freedom.
+        workspace. 0 for poses without the freedom. The joints' distances count beyond
+        ``min_margin`` (rad, the job's ``optimize.min_margin``), so that an angle the exact
+        check accepts is preferred to one with a wider reach margin that it refuses.
         ``tcp2base`` ``(N, 4, 4)`` the nominal targets, ``tool`` ``tcp2flange``."""
         psi = np.zeros(self.n_poses)
         idx = np.flatnonzero(self.enabled)
@@ -284,19 +286,19 @@ class ToolAngleFreedom:
             free[:, None], np.linspace(0.0, 1.0, GRID, endpoint=False)[None], np.linspace(0.0, 1.0, GRID)[None]
         )
         cand = lo[:, None] + u * (hi - lo)[:, None]
-        best = self._best(robot, configuration, T, tool, cand, centre)
+        best = self._best(robot, configuration, T, tool, cand, centre, min_margin)
         step = np.where(free, 2 * np.pi / GRID, (hi - lo) / (GRID - 1))
         offsets = np.linspace(-1.0, 1.0, REFINE)
         for _ in range(ROUNDS):
             cand = best[:, None] + offsets[None] * step[:, None]
             cand = np.where(free[:, None], cand, np.clip(cand, lo[:, None], hi[:, None]))
-            best = self._best(robot, configuration, T, tool, cand, centre)
+            best = self._best(robot, configuration, T, tool, cand, centre, min_margin)
             step = step / 8
         psi[idx] = np.where(free, wrap_pi(best), best)
         return psi
 
     @staticmethod
-    def _best(robot, configuration, T, tool, cand, centre):
+    def _best(robot, configuration, T, tool, cand, centre, min_margin=0.0):
         """The candidate ``(n,)`` of ``cand`` ``(n, G)`` best per pose: the largest worst
         margin of seven, the six joints' distances to their limits (rad) and the wrist
         centre's distance from the stretched or folded arm divided by the robot's reach (the
@@ -323,7 +325,8 @@ class ToolAngleFreedom:
             # (linear in the WCP's motion, as the optimiser's reach rows)
             r = np.sqrt(np.maximum(base + 2 * geo.a2 * geo.L3 * res.cos_elbow, 0.0))
             room = np.minimum(r_str - r, r - r_fold) / reach
-            m = np.concatenate([np.minimum(res.q - robot.lower, robot.upper - res.q), room[:, None]], axis=-1)
+            joints = np.minimum(res.q - robot.lower, robot.upper - res.q) - min_margin
+            m = np.concatenate([joints, room[:, None]], axis=-1)
             m = np.sort(m, axis=-1)
             out = (res.status == kin.OUT_OF_REACH)[:, None]
             m = np.where(out, OUT_SCORE - (np.abs(res.v) + res.lateral)[:, None], m)
