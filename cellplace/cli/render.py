@@ -14,13 +14,10 @@ Only click is imported at module level; rich and numpy inside the functions.
 
 from __future__ import annotations
 
-import json
 import sys
 from pathlib import Path
 
 import click
-
-from ..fileio import to_jsonable
 
 __all__ = [
     "OBJECTIVE_TEXT",
@@ -71,9 +68,13 @@ def _json_default(obj):
 
 def _encode(value):
     """Compact strict JSON of one value; NaN and inf become null (the slow path, only when needed)."""
+    import json  # here, not at import: a table on stdout needs no JSON (a cached import: ~0.1 us a call)
+
     try:
         return json.dumps(value, default=_json_default, allow_nan=False)
     except ValueError:
+        from ..fileio import to_jsonable  # the slow path only (fileio imports shutil, tempfile)
+
         cleaned = to_jsonable(value)
         if cleaned is value:
             raise

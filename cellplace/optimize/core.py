@@ -10,7 +10,7 @@ from .. import transforms as tf
 from . import objectives as objs
 from . import result as rs
 from .constants import NEAR, OBJECTIVES, PARAMS, SOLVERS
-from .continuity import MotionPairs
+from .continuity import MotionPairs, relaxed_criterion
 from .fixedpoint import needs_tolerant_phase, tolerant_phase
 from .keepout import CellLimits, footprint_corners
 from .phases import Recorder, criterion_phase, feasibility_phase
@@ -22,6 +22,13 @@ from .tolerance import check_tolerance, held_tolerance
 from .toolaxis import ToolAxis
 
 __all__ = ["optimize", "problem_from_job", "optimize_job", "optimize_all_configurations"]
+
+#: the constrained phase of one motion (after a per-pose optimum that is not one) gets this
+#: share of ``maxiter`` per solve: from a start it can improve on, SLSQP converges in a few
+#: dozen iterations; from a poor one it cycles (incompatible linearised rows) until the budget
+MOTION_ITERATIONS = 0.5
+#: ... and this share from a start that is not one motion itself (its rows start violated)
+MOTION_ITERATIONS_BROKEN = 0.2
 
 
 def optimize(
@@ -100,9 +107,23 @@ def _optimize(problem, solver, objective, maxiter, progress, report_tolerance, x
         status = rs.FEASIBILITY_PHASE if phases else rs.START_FEASIBLE
     else:
         x_feas = x.copy() if feasible else None
-        x, q_ref = obj.warm_start(problem, x, feasible, q_ref)
         tolerant = needs_tolerant_phase(problem, obj)  # the salvage below knows nominal feasibility only
-        if tolerant:
+        first, x_free = None, None
+        if problem.motion is not None and not tolerant:  # one motion: the per-pose optimum first
+            ph, first = relaxed_criterion(problem, obj, x, q_ref, solver, maxiter, rec)
+            phases.append(ph)
+            x_free = ph.x  # not one motion when first is None: the salvage below also looks towards it
+        if first is None and (problem.motion is None or tolerant):
+            x, q_ref = obj.warm_start(problem, x, feasible, q_ref)
+        elif first is None and feasible and obj.name == "nearest":
+            # one motion from a feasible start: the constrained phase starts from the motion's
+            # frame nearest C0 on the lines towards the per-pose optimum and C0
+            x_warm = salvage(problem, x, x_free)
+            if problem.distance(x_warm) < problem.distance(x):
+                x, q_ref = x_warm, exact_status(problem, x_warm)[3]
+        if first is not None:
+            feasible2, worst2 = first[0], first[1]
+        elif tolerant:
             # tolerance, design keys or robust: the allowances' fixed-point loop (fixedpoint.py)
             tol_out = tolerant_phase(problem, obj, x, q_ref, solver, maxiter, rec)
             phases.extend(tol_out.phases)
@@ -112,7 +133,9 @@ def _optimize(problem, solver, objective, maxiter, progress, report_tolerance, x
                 ph.x = tol_out.x
             feasible2, worst2 = (tol_out.exact[0], tol_out.exact[1]) if tol_out.exact else (False, worst)
         else:
-            ph, (feasible2, worst2, _, _) = criterion_phase(problem, obj, x, q_ref, solver, maxiter, rec)
+            share = MOTION_ITERATIONS if feasible else MOTION_ITERATIONS_BROKEN  # from a start with a break: less
+            cap = maxiter if problem.motion is None else max(1, int(maxiter * share))
+            ph, (feasible2, worst2, _, _) = criterion_phase(problem, obj, x, q_ref, solver, cap, rec)
             phases.append(ph)
         if feasible2:
             x, worst = ph.x, worst2
@@ -124,6 +147,9 @@ def _optimize(problem, solver, objective, maxiter, progress, report_tolerance, x
             x, status = x_feas, rs.KEPT_PHASE1
             if obj.name == "nearest" and not tolerant:
                 x_line = salvage(problem, x_feas, ph.x)
+                if x_free is not None:  # one motion: also on the line to the per-pose optimum
+                    x_alt = salvage(problem, x_feas, x_free)
+                    x_line = x_alt if problem.distance(x_alt) < problem.distance(x_line) else x_line
                 if problem.distance(x_line) < problem.distance(x_feas):
                     x, status = x_line, rs.ON_LINE_TO_C0
         else:

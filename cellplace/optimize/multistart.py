@@ -83,6 +83,7 @@ def search_starts(problem: Problem, budget: SearchSpec):
         n_candidates=budget.candidates,
         n_starts=budget.starts,
         seed=budget.seed,
+        close=None if problem.motion is None else problem.motion.close,  # one motion: the score sees it
     )
     if problem.layout.angles is not None:  # per-pose tool angles: scored at 0, then settled per start
         pad = np.zeros((X.shape[0], problem.layout.angles.size))
