@@ -419,14 +419,28 @@ _OFF_AXIS_REFUSED = (
 )
 
 
-def _check_tool_axis(f, robot, tool, optimize, top):
+def _check_tool_axis(f, robot, tool, optimize=None, top=None):
     """``tool_axis`` with the TCP on the flange axis is solved in closed form (joint 6 only);
     off it (or with a flange axis that is not joint 6's) the optimiser carries one angle per
-    pose, which does not combine with the keys of :data:`_OFF_AXIS_REFUSED` yet."""
-    from .optimize.toolaxis import closed_form
+    pose, which does not combine with the keys of :data:`_OFF_AXIS_REFUSED` yet. Without
+    ``optimize`` (a caller that has the closed form only: a cell's station) off-axis is refused."""
+    from .optimize.toolaxis import closed_form, on_flange_axis
 
     if closed_form(robot, tool):
         return
+    if optimize is None:
+        if not on_flange_axis(tool):
+            off = float(np.hypot(tool[0, 3], tool[1, 3])) / MM
+            tilt = float(np.degrees(np.arccos(np.clip(abs(tool[2, 2]), -1.0, 1.0))))
+            raise f.error(
+                f"tool_axis needs the TCP on the flange axis here (tool z parallel to the flange z, TCP on it, to"
+                f" 0.001 mm and 1e-6 rad); this tool's TCP is {off:g} mm off it and its z {tilt:g} deg from the"
+                " flange z (single-station jobs take it)"
+            )
+        raise f.error(
+            "tool_axis needs the flange axis to be joint 6's axis here (no a6, no tilted flange, no coupling to"
+            " joint 6; single-station jobs take it)"
+        )
     for test, key, what in _OFF_AXIS_REFUSED:
         if test(optimize):
             where = top["optimize"][key] if key is not None and top["optimize"].has(key) else f
