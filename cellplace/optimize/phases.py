@@ -136,9 +136,13 @@ def _minimize(fun, jac, x0, constraints, bounds, solver, maxiter, callback):
     opts = {"maxiter": maxiter * 3, "gtol": 1e-7, "xtol": 1e-9}
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        return minimize(
+        out = minimize(
             fun, x0, jac=jac, method="trust-constr", bounds=b, constraints=cons, options=opts, callback=callback
         )
+    # trust-constr treats the bounds as constraints: its iterates (and a run that stops on its
+    # budget) may lie outside them; the frame reported must lie inside (the exact check follows)
+    out.x = np.clip(out.x, bounds[:, 0], bounds[:, 1])
+    return out
 
 
 def _dense(jac):
