@@ -35,6 +35,9 @@ REFERENCE_MM = {
     "plate-96-kr6-behind": 338.0,
     "staircase-puma560": 1324.0,
 }
+#: jobs whose local run from C0 already ends within 1 % of the reference (it ended at 1131 mm
+#: on plate-96-kr6-behind before the nearest phase went on from its salvaged frames)
+LOCAL_SUFFICES = {"plate-96-kr6-behind"}
 
 
 def verified(job, result):
@@ -59,8 +62,12 @@ def test_nearest_from_any_c0(name):
     ref = REFERENCE_MM[name] / 1000
     assert result.verdict == "feasible" and result.feasible and verified(job, result)
     assert result.distance <= 1.01 * ref
-    # the job is a real test: the local method from C0 alone ends far from it (or without a frame)
-    assert not local.feasible or local.distance > 1.5 * ref
+    if name in LOCAL_SUFFICES:
+        # the nearest phase's further rounds (core.NEAREST_ROUNDS) reach it from C0 alone
+        assert local.feasible and local.distance <= 1.01 * ref
+    else:
+        # the job is a real test: the local method from C0 alone ends far from it (or without a frame)
+        assert not local.feasible or local.distance > 1.5 * ref
     assert result.starts == len(result.search["runs"]) > 1
     assert result.search["runs"][result.search["chosen"]]["distance"] == pytest.approx(result.distance)
 

@@ -21,6 +21,16 @@ from .threads import one_blas_thread
 from .tolerance import check_tolerance, held_tolerance
 from .toolaxis import ToolAxis
 
+#: criterion phases of ``nearest`` at most: after one that ends infeasible, another from the
+#: feasible frame nearest C0 found on the lines to its end point and to C0 (:func:`salvage`)
+NEAREST_ROUNDS = 4
+#: ... if that frame is at least this much nearer C0 (m, weighted) than the last start
+RETRY_GAIN = 1e-6
+#: the lines from the last feasible frame to at most this many of the phase's iterates ...
+SALVAGE_ITERATES = 3
+#: ... whose screened constraint violation (m or rad) is under this, lowest objective first
+SALVAGE_VIOLATION = 0.05
+
 __all__ = ["optimize", "problem_from_job", "optimize_job", "optimize_all_configurations"]
 
 
@@ -68,10 +78,32 @@ def optimize(
         return _optimize(problem, solver, objective, maxiter, progress, report_tolerance, x0, max_seconds)
 
 
+class _Iterates(Recorder):
+    """The :class:`Recorder` that also keeps the ``nearest`` phase's iterates: a phase that
+    ends infeasible often passed near the feasible set on its way (SLSQP's last steps are
+    the ones that fly off), and the lines to those points are where :func:`salvage` looks."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.iterates = []  # (objective, violation, x) of the current nearest phase
+
+    def __call__(self, phase, value, families, xx):
+        super().__call__(phase, value, families, xx)
+        if phase == "nearest":
+            self.iterates.append((float(value), self.history[-1]["violation"], np.array(xx, dtype=float)))
+
+    def promising(self, k):
+        """``(m, k)``: up to :data:`SALVAGE_ITERATES` iterates of the current phase with a
+        violation under :data:`SALVAGE_VIOLATION`, the lowest objective first."""
+        near = sorted((f, i) for i, (f, v, _) in enumerate(self.iterates) if v < SALVAGE_VIOLATION)
+        rows = [self.iterates[i][2][:k] for _, i in near[:SALVAGE_ITERATES]]
+        return np.array(rows).reshape(len(rows), k)
+
+
 def _optimize(problem, solver, objective, maxiter, progress, report_tolerance, x0, max_seconds):
     t0 = time.perf_counter()
     obj = objs.get(objective)
-    rec = Recorder(5 * maxiter, progress, max_seconds)  # iterations (and seconds) over all phases and rounds
+    rec = _Iterates(5 * maxiter, progress, max_seconds)  # iterations (and seconds) over all phases and rounds
     phases = []
     if x0 is None:
         x = problem.start()
@@ -100,6 +132,7 @@ def _optimize(problem, solver, objective, maxiter, progress, report_tolerance, x
         status = rs.FEASIBILITY_PHASE if phases else rs.START_FEASIBLE
     else:
         x_feas = x.copy() if feasible else None
+        moved = False  # x_feas moved nearer C0 between rounds of the nearest phase
         x, q_ref = obj.warm_start(problem, x, feasible, q_ref)
         tolerant = needs_tolerant_phase(problem, obj)  # the salvage below knows nominal feasibility only
         if tolerant:
@@ -114,6 +147,21 @@ def _optimize(problem, solver, objective, maxiter, progress, report_tolerance, x
         else:
             ph, (feasible2, worst2, _, _) = criterion_phase(problem, obj, x, q_ref, solver, maxiter, rec)
             phases.append(ph)
+            rounds, x_line = 1, None
+            while not feasible2 and x_feas is not None and obj.name == "nearest" and not rec.exhausted:
+                # the phase ended infeasible: go on from the feasible frame nearest C0 on the
+                # lines to its end point (and iterates) and to C0, if that is nearer than its start
+                x_line = salvage(problem, x_feas, np.vstack([ph.x, rec.promising(problem.n_vars)]))
+                if rounds >= NEAREST_ROUNDS or not problem.distance(x_line) < problem.distance(x_feas) - RETRY_GAIN:
+                    break
+                if problem.motion is not None and not exact_status(problem, x_line)[0]:
+                    break  # the segment search checks poses, not the motion: keep the checked frame
+                x_feas, x_line, moved = x_line, None, True
+                x, q_ref = obj.warm_start(problem, x_feas, True, None)
+                rec.iterates = []
+                ph, (feasible2, worst2, _, _) = criterion_phase(problem, obj, x, q_ref, solver, maxiter, rec)
+                phases.append(ph)
+                rounds += 1
         if feasible2:
             x, worst = ph.x, worst2
             converged = ph.converged and not rec.exhausted
@@ -121,9 +169,10 @@ def _optimize(problem, solver, objective, maxiter, progress, report_tolerance, x
             if not converged and obj.name == "nearest" and not tolerant:
                 x = salvage(problem, x)  # a feasible frame nearer C0 on the line to it, if any
         elif x_feas is not None:
-            x, status = x_feas, rs.KEPT_PHASE1
+            x, status = x_feas, (rs.ON_LINE_TO_C0 if moved else rs.KEPT_PHASE1)
             if obj.name == "nearest" and not tolerant:
-                x_line = salvage(problem, x_feas, ph.x)
+                if x_line is None:
+                    x_line = salvage(problem, x_feas, np.vstack([ph.x, rec.promising(problem.n_vars)]))
                 if problem.distance(x_line) < problem.distance(x_feas):
                     x, status = x_line, rs.ON_LINE_TO_C0
         else:

@@ -16,6 +16,9 @@ from .constraints import LimitMargins, ManipulabilityFloor, ReachMargins, manipu
 from .problem import exact_status
 from .tolerance import T_MAX, held_tolerance
 
+#: relative (and absolute, m) slack of the nearest phase's ball bounds: the start stays inside
+BALL_SLACK = 1e-9
+
 __all__ = [
     "Objective",
     "Nearest",
@@ -45,6 +48,10 @@ class Objective:
 
     def constraints(self, margin) -> list:
         return [LimitMargins(margin), ReachMargins()]
+
+    def phase_bounds(self, problem, x, solver="slsqp"):
+        """The variables' bounds ``(k, 2)`` of the criterion phase started at ``x``."""
+        return problem.layout.bounds
 
     def functions(self, problem, x_phase1):
         """``(fun, jac)`` of the solver vector."""
@@ -100,6 +107,21 @@ class Nearest(_Distance):
             x = nearest_on_segment(problem, x, np.clip(problem.layout.reference, b[:, 0], b[:, 1]), 1e-4)[0]
             q_ref = exact_status(problem, x)[3]
         return x, q_ref
+
+    def phase_bounds(self, problem, x, solver="slsqp"):
+        """For SLSQP the bounds narrowed to the box around C0 that holds the ball of radius
+        ``distance(x)`` (weighted): every frame nearer C0 than the start lies in it, so the
+        phase loses nothing, and a step of the solver can no longer fly off (an SLSQP line
+        search through a screened family's unseen rows otherwise jumps metres away).
+        trust-constr keeps the plain bounds (its barrier would feel the box's faces)."""
+        b = problem.layout.bounds
+        if solver != "slsqp":
+            return b
+        ref = problem.layout.reference
+        w = problem.weights
+        r = problem.distance(x) * (1 + BALL_SLACK) + BALL_SLACK
+        half = np.where(w > 0, r / np.where(w > 0, w, 1.0), np.inf)
+        return np.stack([np.maximum(b[:, 0], ref - half), np.minimum(b[:, 1], ref + half)], axis=1)
 
     def value(self, problem, x, worst, v):
         return problem.distance(x)

@@ -218,7 +218,7 @@ def criterion_phase(problem: Problem, objective: Objective, x, q_ref, solver, ma
 
         cons.append(MotionContinuity())
     families = [c.family(problem, cache, objective.epigraph) for c in cons]
-    bounds, x_start = problem.layout.bounds, x
+    bounds, x_start = objective.phase_bounds(problem, x, solver), x
     if objective.epigraph:
         t0, t_bounds = objective.epigraph_start(problem, cache.get(np.concatenate([x, [0.0]])), margin)
         bounds = np.vstack([bounds, t_bounds])

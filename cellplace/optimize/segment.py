@@ -99,13 +99,16 @@ def nearest_on_segment(problem: Problem, a, b, extra=0.0, samples=SEGMENT_SAMPLE
 
 def salvage(problem: Problem, x_feasible, x_end=None):
     """After a phase 2 that stopped early: the feasible frame nearest C0 found on the line from
-    the feasible ``x_feasible`` to the phase's end ``x_end`` (if given) and from there to C0
+    the feasible ``x_feasible`` to the phase's end ``x_end`` (if given; or to each row of
+    ``x_end`` ``(m, k)``: the phase's end and some of its iterates) and from there to C0
     (clipped into the bounds). Returns ``x_feasible`` when nothing on those lines is nearer C0."""
     bnd = problem.layout.bounds
     c0 = np.clip(problem.layout.reference, bnd[:, 0], bnd[:, 1])
     best = np.asarray(x_feasible, dtype=float)
-    if x_end is not None:
-        x, found = nearest_on_segment(problem, best, x_end, include_a=False)
+    start = best
+    ends = () if x_end is None else np.atleast_2d(np.asarray(x_end, dtype=float))
+    for end in ends:
+        x, found = nearest_on_segment(problem, start, end, include_a=False)
         if found and problem.distance(x) < problem.distance(best):
             best = x
     x, found = nearest_on_segment(problem, best, c0, include_a=False)
