@@ -5,7 +5,10 @@
 1. the local method (:func:`cellplace.optimize.core.optimize`) from C0, as without the
    global stage;
 2. unless that cannot be beaten (``nearest`` feasible at C0 itself; ``feasibility``
-   feasible) or the budget says ``starts: 0``: :func:`cellplace.search.global_starts`
+   feasible; ``nearest`` feasible at ``d*`` from C0 and
+   :func:`cellplace.optimize.ballproof.nothing_within` proves that no frame within
+   ``d* (1 - BALL_GAP)`` of C0 is feasible -- the record's ``ball_proof``) or the budget
+   says ``starts: 0``: :func:`cellplace.search.global_starts`
    (``candidates`` box frames scored with the exact virtual transform, the best
    ``starts`` distinct basins, polished) and the local method from each start that is not
    C0 -- the paper's feasibility phases from the start, then the objective's phase, whose
@@ -36,6 +39,7 @@ import numpy as np
 from .. import search as gs
 from ..job import SearchSpec
 from . import result as rs
+from .ballproof import BALL_GAP, nothing_within
 from .core import optimize
 from .problem import Problem
 from .threads import one_blas_thread
@@ -187,6 +191,21 @@ def _optimize_global(problem, solver, objective, maxiter, progress, budget, labe
     )
     runs, starts, scores = [first], [problem.start()], [None]
     skipped = _skip_reason(first, objective, budget, problem)
+    ball = None
+    if skipped is None and objective == "nearest" and first.feasible and first.tolerant is not False:
+        # the global stage can only beat the run from C0 with a feasible frame nearer C0
+        tb = time.perf_counter()
+        radius = first.distance * (1 - BALL_GAP)
+        ball = {"radius": float(radius), "proved": False}
+        proof = nothing_within(problem, radius)
+        if proof is not None:
+            ball.update(proof, proved=True)
+            skipped = (
+                f"no frame within {radius * 1e3:.1f} mm of C0 is feasible (proved: every wrist centre within "
+                f"{proof['workspace_radius'] * 1e3:.1f} mm of the shoulder point, {proof['cells']} angle cells): "
+                f"the frame from C0 at {first.distance * 1e3:.1f} mm is within {BALL_GAP:.1%} of the nearest"
+            )
+        ball["seconds"] = time.perf_counter() - tb
     t_stage = 0.0
     if skipped is None and left() is not None and left() <= 0:
         skipped = "the time budget (optimize.max_seconds) ran out in the run from C0"
@@ -218,6 +237,7 @@ def _optimize_global(problem, solver, objective, maxiter, progress, budget, labe
         "workers": int(budget.workers),
         "global_seconds": float(t_stage),
         "skipped": skipped,
+        "ball_proof": ball,
         "chosen": int(best_i),
         "runs": [
             {
