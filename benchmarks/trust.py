@@ -11,7 +11,7 @@ Printed:
 * every proved verdict, checked by the reference and by optimize (a feasible frame
   found for a proved job would be a wrong proof: must be 0).
 
-Usage: ``python benchmarks/trust.py [--quick] [--count N] [--jobs N] [--json FILE]``.
+Usage: ``python benchmarks/trust.py [--quick] [--count N] [--only I,J,...] [--jobs N] [--json FILE]``.
 The figures depend on the seed of the family and the reference's sampling budget,
 not on the machine; the seconds do.
 """
@@ -147,14 +147,18 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--quick", action="store_true", help="the first 20 jobs")
     parser.add_argument("--count", type=int, default=hard_jobs.COUNT, help="jobs (default 200)")
-    parser.add_argument("--only", type=int, nargs="*", help="these job numbers")
+    parser.add_argument("--only", nargs="*", help="these job numbers (e.g. --only 41 162 or --only 41,162)")
     parser.add_argument("--seed", type=int, default=0, help="family seed (default 0)")
     parser.add_argument("--samples", type=int, default=20_000, help="reference samples per job (default 20000)")
     parser.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
     parser.add_argument("--prove-seconds", type=float, default=5.0, help="proof budget per job (default 5 s)")
     parser.add_argument("--json", type=Path, help="write every row and the figures here")
     args = parser.parse_args(argv)
-    ids = args.only if args.only else list(range(20 if args.quick else args.count))
+    try:
+        only = [int(v) for part in (args.only or []) for v in part.split(",") if v.strip()]
+    except ValueError:
+        parser.error(f"--only: expected job numbers (e.g. 41,162), got {' '.join(args.only)}")
+    ids = only if only else list(range(20 if args.quick else args.count))
     t0 = time.perf_counter()
     if args.jobs > 1:
         with ProcessPoolExecutor(args.jobs) as pool:
