@@ -163,3 +163,41 @@ def test_hex19_nearest_is_no_farther_than_the_continuous_frame():
     on = optimize_job(cont_job, objective="nearest", report_tolerance=False)
     assert off.feasible and on.feasible
     assert off.distance <= on.distance
+
+
+def test_nearest_rounds_go_on_after_a_phase_that_ends_infeasible(monkeypatch):
+    # plate-96-kr6-behind from C0 alone: the first nearest phase ends infeasible (SLSQP's last
+    # steps), the second, from the frame salvaged on the lines to its iterates, converges
+    from cellplace.optimize import core
+    from cellplace.optimize import result as rs
+
+    job = load_job(JOBS / "plate-96-kr6-behind.yaml")
+    r = optimize_job(job, search=SearchSpec(starts=0), report_tolerance=False)
+    nearest = [p for p in r.phases if p["phase"] == "nearest"]
+    assert len(nearest) >= 2 and not nearest[0]["feasible"] and nearest[-1]["feasible"]
+    assert r.status == rs.CONVERGED and r.feasible
+    monkeypatch.setattr(core, "NEAREST_ROUNDS", 1)
+    one = optimize_job(job, search=SearchSpec(starts=0), report_tolerance=False)
+    assert len([p for p in one.phases if p["phase"] == "nearest"]) == 1
+    assert one.feasible and one.distance > 1.2 * r.distance
+
+
+def test_salvage_over_several_end_points_is_feasible_and_no_farther():
+    from cellplace.optimize.segment import salvage
+
+    job = load_job(JOBS / "plate-96-kr6-behind.yaml")
+    problem = problem_from_job(job)
+    r = optimize_job(job, report_tolerance=False)
+    x_feas = r.x
+    rng = np.random.default_rng(11)
+    ends = x_feas + rng.normal(size=(4, problem.n_vars)) * 0.2
+    many = salvage(problem, x_feas, ends)
+    assert exact_status(problem, many)[0]
+    assert problem.distance(many) <= problem.distance(x_feas)
+    # no farther than the feasible frame nearest C0 on any one of the lines
+    from cellplace.optimize.segment import nearest_on_segment
+
+    for end in ends:
+        x, found = nearest_on_segment(problem, x_feas, end, include_a=False)
+        if found:
+            assert problem.distance(many) <= problem.distance(x) + 1e-12
