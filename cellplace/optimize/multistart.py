@@ -156,8 +156,10 @@ def optimize_global(
     ``budget`` a :class:`cellplace.job.SearchSpec` (default: 4 starts, 2048 candidates,
     seed 0, one worker). Returns the chosen run's :class:`Result` with ``starts`` (runs
     made), ``seconds`` (the whole call), ``verdict`` and ``search`` (the record: budget,
-    the global stage's seconds, why it was skipped if it was, the chosen start and one
-    entry per run, SI units). With ``report_tolerance`` the chosen result carries its held
+    the global stage's seconds, why it was skipped if it was, ``ball_proof`` -- for
+    ``nearest`` with a feasible run from C0, the attempt to prove that nothing nearer is
+    feasible: ``radius``, ``proved``, ``cells``, ``seconds``, or None if not tried --, the
+    chosen start and one entry per run, SI units). With ``report_tolerance`` the chosen result carries its held
     tolerance (computed for it only, after the choice; its time is not in ``seconds``).
     Without a feasible frame :func:`prove` is tried (``labels`` name the poses in its text;
     default ``pose i``): ``verdict`` ``proved_infeasible`` with ``proof`` its text, else
