@@ -193,6 +193,8 @@ def _optimize_global(problem, solver, objective, maxiter, progress, budget, labe
     )
     runs, starts, scores = [first], [problem.start()], [None]
     skipped = _skip_reason(first, objective, budget, problem)
+    if skipped is None and left() is not None and left() <= 0:
+        skipped = "the time budget (optimize.max_seconds) ran out in the run from C0"
     ball = None
     if skipped is None and objective == "nearest" and first.feasible and first.tolerant is not False:
         # the global stage can only beat the run from C0 with a feasible frame nearer C0
@@ -209,8 +211,6 @@ def _optimize_global(problem, solver, objective, maxiter, progress, budget, labe
             )
         ball["seconds"] = time.perf_counter() - tb
     t_stage = 0.0
-    if skipped is None and left() is not None and left() <= 0:
-        skipped = "the time budget (optimize.max_seconds) ran out in the run from C0"
     if skipped is None:
         ts = time.perf_counter()
         X, sc = search_starts(problem, budget)
