@@ -201,3 +201,31 @@ def test_salvage_over_several_end_points_is_feasible_and_no_farther():
         x, found = nearest_on_segment(problem, x_feas, end, include_a=False)
         if found:
             assert problem.distance(many) <= problem.distance(x) + 1e-12
+
+
+def test_criterion_phase_bounds_plain_only_without_extra_rows(monkeypatch):
+    # with a tolerance's or the design keys' rows the optimum may lie farther from C0 than
+    # the start: the ball bounds are for the plain problem only
+    from types import SimpleNamespace
+
+    from cellplace.optimize import phases
+    from cellplace.optimize.phases import Recorder, criterion_phase
+    from cellplace.optimize.tolerance import TolerantMargins
+
+    seen = []
+
+    def fake(fun, jac, x0, families, bounds, solver, maxiter, callback, rounds=6):
+        seen.append(np.array(bounds))
+        return SimpleNamespace(x=np.array(x0), message="", status=0, success=True)
+
+    job = load_job(JOBS / "pallet-8x10-m20ia-behind.yaml")
+    problem = problem_from_job(job)
+    r = optimize_job(job, report_tolerance=False)
+    q = exact_status(problem, r.x)[3]
+    monkeypatch.setattr(phases, "_solve_screened", fake)
+    nearest = objs.get("nearest")
+    criterion_phase(problem, nearest, r.x, q, "slsqp", 10, Recorder(50))
+    criterion_phase(problem, nearest, r.x, q, "slsqp", 10, Recorder(50), extra=[TolerantMargins(None)])
+    assert np.array_equal(seen[0], nearest.phase_bounds(problem, r.x))
+    assert not np.array_equal(seen[0], problem.layout.bounds)
+    assert np.array_equal(seen[1], problem.layout.bounds)
