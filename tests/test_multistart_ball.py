@@ -229,3 +229,20 @@ def test_criterion_phase_bounds_plain_only_without_extra_rows(monkeypatch):
     assert np.array_equal(seen[0], nearest.phase_bounds(problem, r.x))
     assert not np.array_equal(seen[0], problem.layout.bounds)
     assert np.array_equal(seen[1], problem.layout.bounds)
+
+
+def test_rounds_choose_by_the_wrapped_distance():
+    # a frame a whole turn off in yaw is far in plain differences but the same frame: the
+    # rounds' choice compares what the result reports (trust job 71 ended 2.5 % farther)
+    from cellplace.optimize.core import _nearest_wrapped
+
+    job = load_job(JOBS / "paper-5x6.yaml")
+    problem = problem_from_job(job)
+    r = optimize_job(job, report_tolerance=False)
+    turned = r.x.copy()
+    turned[3] += 2 * np.pi
+    nearer_plain = r.x + np.array([-0.05, 0.0, 0.0, 0.0])  # C0 is at x = 1.5 m: farther
+    assert problem.distance(nearer_plain) < problem.distance(turned)
+    assert problem.distance(problem.wrap_angles(turned)) < problem.distance(problem.wrap_angles(nearer_plain))
+    assert _nearest_wrapped(problem, [nearer_plain, turned]) is turned
+    assert _nearest_wrapped(problem, [r.x, turned]) is r.x  # ties to the earlier

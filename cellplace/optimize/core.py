@@ -78,6 +78,14 @@ def optimize(
         return _optimize(problem, solver, objective, maxiter, progress, report_tolerance, x0, max_seconds)
 
 
+def _nearest_wrapped(problem, frames):
+    """The frame of ``frames`` nearest C0 once its angles are wrapped (as the result is
+    reported); ties to the earlier. The phase measures plain differences, so a round that
+    gets nearer in them can end farther once wrapped (a phase-1 frame beyond a half turn)."""
+    d = [problem.distance(problem.wrap_angles(f)) for f in frames]
+    return frames[int(np.argmin(d))]
+
+
 class _Iterates(Recorder):
     """The :class:`Recorder` that also keeps the ``nearest`` phase's iterates: a phase that
     ends infeasible often passed near the feasible set on its way (SLSQP's last steps are
@@ -148,6 +156,7 @@ def _optimize(problem, solver, objective, maxiter, progress, report_tolerance, x
             ph, (feasible2, worst2, _, _) = criterion_phase(problem, obj, x, q_ref, solver, maxiter, rec)
             phases.append(ph)
             rounds, x_line = 1, None
+            kept = [] if x_feas is None else [x_feas]  # the feasible frames the rounds started from
             while not feasible2 and x_feas is not None and obj.name == "nearest" and not rec.exhausted:
                 # the phase ended infeasible: go on from the feasible frame nearest C0 on the
                 # lines to its end point (and iterates) and to C0, if that is nearer than its start
@@ -157,6 +166,7 @@ def _optimize(problem, solver, objective, maxiter, progress, report_tolerance, x
                 if problem.motion is not None and not exact_status(problem, x_line)[0]:
                     break  # the segment search checks poses, not the motion: keep the checked frame
                 x_feas, x_line, moved = x_line, None, True
+                kept.append(x_feas)
                 x, q_ref = obj.warm_start(problem, x_feas, True, None)
                 rec.iterates = []
                 ph, (feasible2, worst2, _, _) = criterion_phase(problem, obj, x, q_ref, solver, maxiter, rec)
@@ -168,6 +178,10 @@ def _optimize(problem, solver, objective, maxiter, progress, report_tolerance, x
             status = rs.CONVERGED if converged else (rs.BUDGET if rec.exhausted else rs.NOT_CONVERGED)
             if not converged and obj.name == "nearest" and not tolerant:
                 x = salvage(problem, x)  # a feasible frame nearer C0 on the line to it, if any
+            if obj.name == "nearest" and not tolerant and kept:
+                x_best = _nearest_wrapped(problem, [x, *kept])
+                if x_best is not x:  # an earlier round's start is nearer once wrapped
+                    x, status = x_best, (rs.ON_LINE_TO_C0 if x_best is not kept[0] else rs.KEPT_PHASE1)
         elif x_feas is not None:
             x, status = x_feas, (rs.ON_LINE_TO_C0 if moved else rs.KEPT_PHASE1)
             if obj.name == "nearest" and not tolerant:
@@ -175,6 +189,9 @@ def _optimize(problem, solver, objective, maxiter, progress, report_tolerance, x
                     x_line = salvage(problem, x_feas, np.vstack([ph.x, rec.promising(problem.n_vars)]))
                 if problem.distance(x_line) < problem.distance(x_feas):
                     x, status = x_line, rs.ON_LINE_TO_C0
+                x_best = _nearest_wrapped(problem, [x, *kept])
+                if x_best is not x:
+                    x, status = x_best, (rs.ON_LINE_TO_C0 if x_best is not kept[0] else rs.KEPT_PHASE1)
         else:
             x = ph.x
             status = rs.BUDGET_INFEASIBLE if rec.exhausted else rs.INFEASIBLE
