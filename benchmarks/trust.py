@@ -55,8 +55,8 @@ ABS_TOLERANCE = 1e-4
 def run_one(i, seed=0, samples=20_000, prove_seconds=5.0, continuity=False):
     """All three on job ``i``: a dict of plain values (picklable, JSON-able)."""
     job = hard_jobs.make_job(i, seed)
-    if continuity:
-        job = dataclasses.replace(job, optimize=dataclasses.replace(job.optimize, continuity=True))
+    # explicit either way (the default is continuity on): the reference judges the same question
+    job = dataclasses.replace(job, optimize=dataclasses.replace(job.optimize, continuity=bool(continuity)))
     t0 = time.perf_counter()
     try:
         res = optimize_job(job, objective="nearest")

@@ -204,8 +204,9 @@ def test_salvage_over_several_end_points_is_feasible_and_no_farther():
 
 
 def test_criterion_phase_bounds_plain_only_without_extra_rows(monkeypatch):
-    # with a tolerance's or the design keys' rows the optimum may lie farther from C0 than
-    # the start: the ball bounds are for the plain problem only
+    # with a tolerance's or the design keys' rows, or from a start not known feasible, the
+    # optimum may lie farther from C0 than the start: the ball bounds need a feasible start
+    # and the plain problem (a cell's design keys, as rows of the plain phase, once lost theirs)
     from types import SimpleNamespace
 
     from cellplace.optimize import phases
@@ -224,11 +225,14 @@ def test_criterion_phase_bounds_plain_only_without_extra_rows(monkeypatch):
     q = exact_status(problem, r.x)[3]
     monkeypatch.setattr(phases, "_solve_screened", fake)
     nearest = objs.get("nearest")
-    criterion_phase(problem, nearest, r.x, q, "slsqp", 10, Recorder(50))
-    criterion_phase(problem, nearest, r.x, q, "slsqp", 10, Recorder(50), extra=[TolerantMargins(None)])
+    assert r.feasible  # the ball through a feasible start holds every nearer feasible frame
+    criterion_phase(problem, nearest, r.x, q, "slsqp", 10, Recorder(50), ball=True)
+    criterion_phase(problem, nearest, r.x, q, "slsqp", 10, Recorder(50), extra=[TolerantMargins(None)], ball=True)
+    criterion_phase(problem, nearest, r.x, q, "slsqp", 10, Recorder(50))  # start not known feasible
     assert np.array_equal(seen[0], nearest.phase_bounds(problem, r.x))
     assert not np.array_equal(seen[0], problem.layout.bounds)
     assert np.array_equal(seen[1], problem.layout.bounds)
+    assert np.array_equal(seen[2], problem.layout.bounds)
 
 
 def test_rounds_choose_by_the_wrapped_distance():

@@ -178,7 +178,8 @@ def _optimize(problem, solver, objective, maxiter, progress, report_tolerance, x
         else:
             share = MOTION_ITERATIONS if feasible else MOTION_ITERATIONS_BROKEN  # from a start with a break: less
             cap = maxiter if problem.motion is None else max(1, int(maxiter * share))
-            ph, (feasible2, worst2, _, _) = criterion_phase(problem, obj, x, q_ref, solver, cap, rec)
+            # x is feasible (exactly, the motion too) when phase 1's end was: then the ball through it holds
+            ph, (feasible2, worst2, _, _) = criterion_phase(problem, obj, x, q_ref, solver, cap, rec, ball=feasible)
             phases.append(ph)
             rounds = 1
             while not feasible2 and x_feas is not None and obj.name == "nearest" and not rec.exhausted:
@@ -194,7 +195,7 @@ def _optimize(problem, solver, objective, maxiter, progress, report_tolerance, x
                 x, q_ref = obj.warm_start(problem, x_feas, True, None)
                 rec.iterates = []
                 cap = maxiter if problem.motion is None else max(1, int(maxiter * MOTION_ITERATIONS))
-                ph, (feasible2, worst2, _, _) = criterion_phase(problem, obj, x, q_ref, solver, cap, rec)
+                ph, (feasible2, worst2, _, _) = criterion_phase(problem, obj, x, q_ref, solver, cap, rec, ball=True)
                 phases.append(ph)
                 rounds += 1
         if feasible2:

@@ -210,10 +210,14 @@ def _superseded(c) -> bool:
     return isinstance(c, ReachMargins) or (isinstance(c, LimitMargins) and not (c.minus_t or c.all_joints))
 
 
-def criterion_phase(problem: Problem, objective: Objective, x, q_ref, solver, maxiter, rec: Recorder, extra=()):
+def criterion_phase(
+    problem: Problem, objective: Objective, x, q_ref, solver, maxiter, rec: Recorder, extra=(), ball=False
+):
     """The objective from ``x`` (the joint solution ``q_ref`` picks the branch of every
     pose), keeping every pose feasible; ``extra`` more constraint objects (the
     tolerance's and the design keys', :class:`~cellplace.optimize.tolerance.TolerantMargins`).
+    ``ball``: the caller knows ``x`` exactly feasible for this phase's rows (then the
+    objective may narrow the bounds, :meth:`Objective.phase_bounds`; never with ``extra``).
     Returns ``(PhaseResult, exact)`` as :func:`feasibility_phase`; an epigraph
     objective's final t is ``PhaseResult.t``."""
     nit0, nfev0 = rec.counter["nit"], rec.counter["nfev"]
@@ -232,9 +236,10 @@ def criterion_phase(problem: Problem, objective: Objective, x, q_ref, solver, ma
 
         cons.append(MotionContinuity())
     families = [c.family(problem, cache, objective.epigraph) for c in cons]
-    # the objective's own bounds (nearest: the ball through x) for the plain problem only: with
-    # extra rows (a tolerance, design keys) the optimum may lie farther from C0 than x
-    bounds = problem.layout.bounds if extra else objective.phase_bounds(problem, x, solver)
+    # the objective's own bounds (nearest: the ball through x) only where the caller knows x
+    # feasible for every row of this phase (``ball``): from an infeasible start, or with extra
+    # rows (a tolerance, design keys), the optimum may lie farther from C0 than x
+    bounds = objective.phase_bounds(problem, x, solver) if ball and not extra else problem.layout.bounds
     x_start = x
     if objective.epigraph:
         t0, t_bounds = objective.epigraph_start(problem, cache.get(np.concatenate([x, [0.0]])), margin)
