@@ -233,6 +233,9 @@ def cell_from_data(data, file="<job>", job_dir=None):
             rest.lines, rest.line = getattr(of.value, "lines", {}), getattr(of.value, "line", None)
             of = Field(rest, of.file, of.path, of.line)
     spec = read_optimize(of, **units)
+    # the cell optimiser has no continuity rows yet: a cell's stations are judged per pose and
+    # their motion breaks are reported as warnings (docs/job-files.md, cells)
+    spec = dataclasses.replace(spec, continuity=False)
     _check_cell_optimize(top, spec, robot, base2world, base_vars)
     if spec.objective not in CELL_OBJECTIVES:
         raise of["objective"].error(

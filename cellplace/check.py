@@ -172,7 +172,7 @@ class CheckResult:
         what = (
             "motion breaks"
             if self.motion_required
-            else "motion breaks (warning: optimize: continuity is false, the default; true makes them fail)"
+            else "motion breaks (warning only: continuity is off for this job; optimize: continuity: true makes them fail)"
         )
         items = m.reasons[:max_items]
         more = f"; and {len(m.reasons) - max_items} more" if len(m.reasons) > max_items else ""

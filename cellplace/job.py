@@ -116,8 +116,10 @@ class OptimizeSpec:
     ``max_seconds``: time budget of one optimisation (per configuration), s.
     ``continuity``: the poses must form one motion (no wrap through a stop, no wrist
     flip between neighbouring poses): a constraint of the optimiser and, in ``check``,
-    a break makes the result infeasible. Default False: opt in (see docs/job-files.md; with it
-    on the optimiser is several times slower, docs/search-and-continuity.md).
+    a break makes the result infeasible. Default True; a job may say ``false`` (per-pose
+    feasibility only: faster, docs/search-and-continuity.md). ``continuity_given``: whether the
+    file said it (a job with an off-axis ``tool_axis`` defaults to False: see
+    :func:`_check_tool_axis`).
     """
 
     variables: tuple = VARIABLES
@@ -141,7 +143,8 @@ class OptimizeSpec:
     floor: tuple | None = None
     footprint_margin: float = 0.0
     max_seconds: float = 60.0
-    continuity: bool = False
+    continuity: bool = True
+    continuity_given: bool = False
 
     @property
     def has_cell_limits(self):
@@ -409,7 +412,7 @@ def _read_tool_axis(f, angle=DEG):
 
 #: what the per-pose tool angles (an off-axis tool_axis) do not work with yet: (test, key, what)
 _OFF_AXIS_REFUSED = (
-    (lambda o: o.continuity, "continuity", "continuity: true"),
+    (lambda o: o.continuity and o.continuity_given, "continuity", "continuity: true"),
     (lambda o: o.tolerance is not None, "tolerance", "a placement tolerance"),
     (lambda o: o.reach_margin > 0, "reach_margin", "reach_margin"),
     (lambda o: o.min_elbow > 0, "min_elbow", "min_elbow"),
@@ -561,7 +564,8 @@ def read_optimize(f, length=MM, angle=DEG):
         floor = (ff["z"].number() * length, ff.get("clearance", 0).number(minimum=0) * length)
     footprint_margin = f.get("footprint_margin", 0).number(minimum=0) * length
     max_seconds = f.get("max_seconds", 60).number(minimum=0, strict_min=True)
-    continuity = f.get("continuity", False).boolean()
+    continuity = f.get("continuity", True).boolean()
+    continuity_given = f.has("continuity")
     return OptimizeSpec(
         variables=variables,
         bounds=bounds,
@@ -572,6 +576,7 @@ def read_optimize(f, length=MM, angle=DEG):
         min_margin=min_margin,
         max_iterations=max_iterations,
         continuity=continuity,
+        continuity_given=continuity_given,
         tolerance=tolerance,
         reach_margin=reach_margin,
         min_elbow=min_elbow,
@@ -647,6 +652,11 @@ def job_from_data(data, file="<job>", job_dir=None):
     for i, axis in enumerate(op_tool_axis):
         if axis is not None:
             _check_tool_axis(top["operations"].list()[i]["tool_axis"], robot, tool, optimize, top)
+    if optimize.continuity and not optimize.continuity_given and any(a is not None for a in op_tool_axis):
+        from .optimize.toolaxis import closed_form
+
+        if not closed_form(robot, tool):  # per-pose tool angles: continuity is not optimised with them yet
+            optimize = dataclasses.replace(optimize, continuity=False)
     half = 0.5 * (robot.upper - robot.lower)
     if optimize.min_margin >= half.min():
         unit = "deg" if angle == DEG else "rad"
