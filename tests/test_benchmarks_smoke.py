@@ -39,11 +39,13 @@ def test_suite_quick_runs():
 
 @pytest.mark.parametrize(
     "name, distance_mm",
-    [("tray-7x9-kr6-edge.yaml", 164.0), ("pallet-8x10-m20ia-edge.yaml", 145.5)],
+    # with continuity on (the default) the tray costs its 7 wrist flips: 164.0 mm per pose, 179.6 mm
+    # one motion (benchmarks/reference_search.py with continuity: 180.4 mm; docs/search-and-continuity.md)
+    [("tray-7x9-kr6-edge.yaml", 179.6), ("pallet-8x10-m20ia-edge.yaml", 145.5)],
 )
 def test_hard_jobs(name, distance_mm):
     job = load_job(ROOT / "jobs" / name)
     assert not check(job).all_feasible  # C0 near the edge: some poses fail
     r = optimize_job(job)
-    assert r.feasible and check(job, r.frame).all_feasible
+    assert r.feasible and check(job, r.frame).all_feasible and check(job, r.frame).ok  # ok: one motion too
     assert abs(1e3 * r.distance - distance_mm) < 2.0

@@ -40,6 +40,12 @@ REFERENCE_MM = {
 LOCAL_SUFFICES = {"plate-96-kr6-behind"}
 
 
+def per_pose(job):
+    """The job with ``optimize: continuity: false`` (the references above are per pose: with one
+    motion the M-20iA pallet behind is 515.2 mm against the one-motion reference's 519.5 mm)."""
+    return dataclasses.replace(job, optimize=dataclasses.replace(job.optimize, continuity=False))
+
+
 def verified(job, result):
     """The eight-branch exact check of the result's frame (independent of the optimiser's branch solver)."""
     F = tf.invert(job.base2world) @ result.frame @ job.slot2box @ tf.invert(job.tool)
@@ -56,7 +62,7 @@ def test_defaults_match_the_search_module():
 
 @pytest.mark.parametrize("name", sorted(REFERENCE_MM))
 def test_nearest_from_any_c0(name):
-    job = load_job(JOBS / f"{name}.yaml")
+    job = per_pose(load_job(JOBS / f"{name}.yaml"))
     local = optimize_job(job, search=SearchSpec(starts=0))
     result = optimize_job(job)
     ref = REFERENCE_MM[name] / 1000
@@ -113,10 +119,14 @@ def test_starts_zero_is_the_local_method_and_skips_the_stage():
 
 
 def test_feasible_c0_skips_the_stage_for_nearest():
+    # C0 at (350, -125, 0) mm is feasible per pose, but joint 6 wraps: one motion it is not
     job = load_job(JOBS / "paper-5x6.yaml")
-    problem = dataclasses.replace(problem_from_job(job), p0=np.array([0.35, -0.125, 0.0, 0.0, 0.0, 0.0]), layout=None)
+    c0 = np.array([0.35, -0.125, 0.0, 0.0, 0.0, 0.0])
+    problem = dataclasses.replace(problem_from_job(per_pose(job)), p0=c0, layout=None)
     r = optimize_global(problem)
     assert r.status == rs.START_FEASIBLE and r.starts == 1 and r.search["skipped"]
+    motion = dataclasses.replace(problem_from_job(job), p0=c0, layout=None)  # continuity on (the default)
+    assert motion.motion is not None and optimize_global(motion).status != rs.START_FEASIBLE
 
 
 def test_x0_starts_phase_one_and_phase_two_measures_from_c0():

@@ -21,6 +21,13 @@ from cellplace.optimize.problem import exact_status
 JOBS = Path(__file__).resolve().parent.parent / "jobs"
 
 
+def per_pose(job):
+    """The job with ``optimize: continuity: false``: the ball proof is per pose, so it can only
+    settle the run from C0 when that run's frame is the per-pose nearest (with one motion the
+    paper job's per-pose frames at 1024 mm lie inside the ball of its 1160 mm one-motion frame)."""
+    return dataclasses.replace(job, optimize=dataclasses.replace(job.optimize, continuity=False))
+
+
 def _two_ball_numeric(p, c1, r1, c2, r2):
     """min |x - p| over B1 ∩ B2 by SLSQP from several starts (independent of the closed form)."""
     cons = [
@@ -88,7 +95,7 @@ def test_never_proved_when_a_feasible_frame_is_inside(name):
 
 def test_never_proved_around_the_other_starts_feasible_frames():
     # the global stage's feasible frames of the pallet (C0's run ends at 846 mm, a start at 483 mm)
-    job = load_job(JOBS / "pallet-8x10-m20ia-behind.yaml")
+    job = per_pose(load_job(JOBS / "pallet-8x10-m20ia-behind.yaml"))
     problem = problem_from_job(job)
     r = optimize_job(job, report_tolerance=False)
     assert r.search["ball_proof"] is not None and r.search["ball_proof"]["proved"] is False
@@ -100,7 +107,9 @@ def test_never_proved_around_the_other_starts_feasible_frames():
 
 
 def test_paper_job_skips_the_stage_with_the_proof_and_it_holds():
-    job = load_job(JOBS / "paper-5x6.yaml")
+    motion = optimize_job(load_job(JOBS / "paper-5x6.yaml"), report_tolerance=False)  # continuity on
+    assert motion.search["ball_proof"]["proved"] is False and motion.starts > 1  # per-pose frames inside
+    job = per_pose(load_job(JOBS / "paper-5x6.yaml"))
     r = optimize_job(job, report_tolerance=False)
     ball = r.search["ball_proof"]
     assert ball["proved"] and r.starts == 1 and "proved" in r.search["skipped"]
@@ -111,7 +120,7 @@ def test_paper_job_skips_the_stage_with_the_proof_and_it_holds():
 
 def test_the_stage_without_the_proof_finds_nothing_nearer(monkeypatch):
     # what the proof claims, checked by running the skipped global stage
-    job = load_job(JOBS / "paper-5x6.yaml")
+    job = per_pose(load_job(JOBS / "paper-5x6.yaml"))
     proved = optimize_job(job, report_tolerance=False)
     monkeypatch.setattr(ms, "nothing_within", lambda *a, **k: None)
     full = optimize_job(job, report_tolerance=False)
@@ -123,7 +132,7 @@ def test_the_stage_without_the_proof_finds_nothing_nearer(monkeypatch):
 
 def test_proof_with_a_translation_only_job_and_fixed_angles():
     # no free angle: one cell; the bound is the two-ball distance itself
-    job = load_job(JOBS / "paper-5x6.yaml")
+    job = per_pose(load_job(JOBS / "paper-5x6.yaml"))
     problem = problem_from_job(job)
     fixed = dataclasses.replace(problem, var=(0, 1, 2), bounds=problem.bounds[:3], layout=None)
     r = optimize_job(job, report_tolerance=False)
@@ -171,7 +180,7 @@ def test_nearest_rounds_go_on_after_a_phase_that_ends_infeasible(monkeypatch):
     from cellplace.optimize import core
     from cellplace.optimize import result as rs
 
-    job = load_job(JOBS / "plate-96-kr6-behind.yaml")
+    job = per_pose(load_job(JOBS / "plate-96-kr6-behind.yaml"))
     r = optimize_job(job, search=SearchSpec(starts=0), report_tolerance=False)
     nearest = [p for p in r.phases if p["phase"] == "nearest"]
     assert len(nearest) >= 2 and not nearest[0]["feasible"] and nearest[-1]["feasible"]

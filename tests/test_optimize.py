@@ -12,7 +12,7 @@ import pytest
 from cellplace import kinematics as kin
 from cellplace import transforms as tf
 from cellplace.check import check
-from cellplace.job import load_job, parse_job
+from cellplace.job import SearchSpec, load_job, parse_job
 from cellplace.optimize import (
     Problem,
     manipulability_and_gradient,
@@ -156,9 +156,11 @@ def test_paper_job_both_solvers_reach_a_verified_feasible_frame(solver, paper):
     result = optimize_job(paper, solver=solver)
     assert result.feasible
     assert exact_feasible(paper, result.frame, result.configuration)[0]
-    assert check(paper, result.frame, result.configuration).feasible.all()
-    # the paper: about 10 SQP iterations for the feasibility problem
-    feas = [p for p in result.phases if p["phase"] == "feasibility"]
+    assert check(paper, result.frame, result.configuration).ok  # every pose feasible, one motion
+    # the paper: about 10 SQP iterations for the feasibility problem (in the run from C0: with
+    # continuity the chosen run may start from a global-stage start that is feasible per pose)
+    local = optimize_job(paper, solver=solver, search=SearchSpec(starts=0))
+    feas = [p for p in local.phases if p["phase"] == "feasibility"]
     assert feas and feas[0]["nit"] <= (15 if solver == "slsqp" else 40)
 
 

@@ -32,9 +32,9 @@ def tray():
 
 def test_the_key_wires_the_pairs():
     job = load_job(JOBS / "tray-7x9-kr6-edge.yaml")
-    assert job.optimize.continuity is False and problem_from_job(job).motion is None  # off by default (opt in)
-    strict = dataclasses.replace(job, optimize=dataclasses.replace(job.optimize, continuity=True))
-    assert problem_from_job(strict).motion is not None
+    assert job.optimize.continuity is True and problem_from_job(job).motion is not None  # on by default
+    loose = dataclasses.replace(job, optimize=dataclasses.replace(job.optimize, continuity=False))
+    assert problem_from_job(loose).motion is None
 
 
 def test_paper_wrap_gone_after_optimize():

@@ -292,10 +292,11 @@ def test_feasibility_objective_reports_success(paper):
     r_motion = optimize_job(strict, objective="feasibility")
     assert r_motion.feasible and r_motion.success and r_motion.status == rs.CONVERGED
     assert check(strict, r_motion.frame, r_motion.configuration).ok
-    r = optimize_job(paper, objective="feasibility")
+    loose = dataclasses.replace(paper, optimize=dataclasses.replace(paper.optimize, continuity=False))
+    r = optimize_job(loose, objective="feasibility")  # per pose: phase 1's frame is the answer
     assert r.feasible and r.success and r.status == rs.FEASIBILITY_PHASE
     assert "StopIteration" not in r.message
-    assert check(paper, r.frame, r.configuration).feasible.all()
+    assert check(loose, r.frame, r.configuration).feasible.all()
     # the solver's own words stay with the phase
     assert "StopIteration" in r.phase_results[-1].message
 
@@ -303,7 +304,10 @@ def test_feasibility_objective_reports_success(paper):
 def test_paper_job_converges_and_c0_feasible_job_keeps_c0(paper):
     r = optimize_job(paper)
     assert r.status == rs.CONVERGED and r.success and r.feasible
-    assert [p.name for p in r.phase_results] == ["feasibility", "nearest"]
+    # continuity on (the default): the chosen run starts from a global-stage start feasible per
+    # pose (no feasibility phase); its per-pose optimum is not one motion, the constrained phase follows
+    assert [p.name for p in r.phase_results] == ["nearest per pose", "nearest"]
+    assert check(paper, r.frame, r.configuration).ok
     plate = load_job("jobs/plate-96-kr6.yaml")
     r = optimize_job(plate, objective="nearest")
     assert r.status == rs.START_FEASIBLE and r.success and r.feasible and r.distance == 0.0

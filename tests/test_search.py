@@ -353,6 +353,7 @@ def test_global_starts_with_bounds_stay_inside():
     job = load_job(ROOT / "jobs" / "tray-7x9-kr6-edge.yaml")
     problem = problem_from_job(job)
     a = stage_args(problem)
+    a["close"] = problem.motion.close  # continuity on (the default): score 0 means one motion too
     starts, scores = gs.global_starts(**a, n_candidates=256, n_starts=3)
     assert starts.shape == (3, 4)
     b = problem.bounds
