@@ -3,7 +3,9 @@
 # the widest one, so neighbouring rows are offset by half a pitch. The tile pitch
 # is 70 mm across the flats; rows of a hexagonal lattice are 70 * sqrt(3)/2 = 60.62 mm
 # apart. The robot puts a token on each tile: approach 50 mm above, then place.
-# `cellplace check jobs/hex-19.yaml` passes (exit code 0) at this placement.
+# At this placement every pose is feasible but the poses are not one motion (joint 3
+# wraps through its stop between rows), so `cellplace check jobs/hex-19.yaml` exits 1;
+# `cellplace optimize jobs/hex-19.yaml` re-places the board as one motion.
 name: hex-19
 description: Hexagonal board of 19 tiles (3-4-5-4-3), approach and place
 robot: weiss-6r

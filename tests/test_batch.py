@@ -3,6 +3,7 @@
 import io
 import json
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -24,13 +25,23 @@ frame:
 """
 
 
+def per_pose(text):
+    """A job's text with ``optimize: continuity: false`` (per-pose feasibility only)."""
+    assert "continuity" not in text
+    text, n = re.subn(r"\noptimize:[^\n]*\n", "\\g<0>  continuity: false\n", text, count=1)
+    assert n == 1
+    return text
+
+
 @pytest.fixture
 def cells(tmp_path):
     """cells/ with a feasible job, an infeasible one, a bad one in a subfolder, an optimize
     output folder and a hidden folder."""
     root = tmp_path / "cells"
     (root / "sub").mkdir(parents=True)
-    shutil.copy(JOBS / "hex-19.yaml", root / "hex-19.yaml")  # feasible
+    # feasible per pose; its C0 is not one motion (joint 3 wraps), so the batch's feasible job
+    # says continuity: false (these tests are about the batch, not the motion)
+    (root / "hex-19.yaml").write_text(per_pose((JOBS / "hex-19.yaml").read_text(encoding="utf-8")), encoding="utf-8")
     shutil.copy(JOBS / "paper-5x6.yaml", root / "paper-5x6.yaml")  # infeasible
     (root / "sub" / "bad.yaml").write_text(BAD_JOB, encoding="utf-8")
     out = root / "out" / "paper"

@@ -3,6 +3,7 @@ of one job gives what the job alone gives (JSON, result.yaml, poses.csv, report.
 
 import filecmp
 import json
+import re
 import shutil
 import xml.etree.ElementTree as ET
 
@@ -38,13 +39,23 @@ stations:
 """
 
 
+def per_pose(text):
+    """A job's text with ``optimize: continuity: false`` (per-pose feasibility only)."""
+    assert "continuity" not in text
+    text, n = re.subn(r"\noptimize:[^\n]*\n", "\\g<0>  continuity: false\n", text, count=1)
+    assert n == 1
+    return text
+
+
 @pytest.fixture
 def mixed(tmp_path):
-    """mixed/: two cells, a classic feasible job, and the impossible cell in a subfolder."""
+    """mixed/: two cells, a classic feasible job, and the impossible cell in a subfolder. The
+    classic job is hex-19 per pose (continuity: false): its C0 is not one motion (joint 3 wraps)."""
     root = tmp_path / "mixed"
     (root / "sub").mkdir(parents=True)
-    for name in (CELL3, CELL2, "hex-19.yaml"):
+    for name in (CELL3, CELL2):
         shutil.copy(JOBS / name, root / name)
+    (root / "hex-19.yaml").write_text(per_pose((JOBS / "hex-19.yaml").read_text(encoding="utf-8")), encoding="utf-8")
     (root / "sub" / "far.yaml").write_text(FAR_CELL, encoding="utf-8")
     return root
 
@@ -276,18 +287,19 @@ def test_pool_with_cells_gives_the_same_outcomes_as_in_process(mixed):
 
 def test_a_required_motion_decides_in_a_batch_as_alone(runner, tmp_path):
     """Every pose feasible, but the job requires one motion (optimize: continuity: true) and the
-    paper's unconstrained optimum wraps joint 3: exit 1 alone and in a batch, the message says why."""
-    out = tmp_path / "o"
-    assert (
-        runner.invoke(cli, ["optimize", str(JOBS / "paper-5x6.yaml"), "--out", str(out), "--no-plots"]).exit_code == 0
-    )
+    paper's unconstrained optimum (optimised with continuity: false) wraps joint 3: exit 1 alone
+    and in a batch (next to a job feasible per pose), the message says why."""
+    out, lax, hex19 = tmp_path / "o", tmp_path / "lax.yaml", tmp_path / "hex-19.yaml"
+    lax.write_text(per_pose((JOBS / "paper-5x6.yaml").read_text(encoding="utf-8")), encoding="utf-8")
+    hex19.write_text(per_pose((JOBS / "hex-19.yaml").read_text(encoding="utf-8")), encoding="utf-8")
+    assert runner.invoke(cli, ["optimize", str(lax), "--out", str(out), "--no-plots"]).exit_code == 0
     text = (out / "result.yaml").read_text(encoding="utf-8")
-    assert "\noptimize:\n" in text
+    assert "\noptimize:\n  continuity: false\n" in text
     strict = tmp_path / "strict.yaml"
-    strict.write_text(text.replace("\noptimize:\n", "\noptimize:\n  continuity: true\n"), encoding="utf-8")
+    strict.write_text(text.replace("\n  continuity: false\n", "\n  continuity: true\n"), encoding="utf-8")
     alone = runner.invoke(cli, ["check", str(strict)])
     assert alone.exit_code == 1 and "30/30 poses feasible" in alone.stdout
-    many = runner.invoke(cli, ["check", str(strict), str(JOBS / "hex-19.yaml"), "-j", "1", "-q", "--annotations"])
+    many = runner.invoke(cli, ["check", str(strict), str(hex19), "-j", "1", "-q", "--annotations"])
     assert many.exit_code == 1
     (note,) = [ln for ln in many.stdout.splitlines() if ln.startswith("::error")]
     assert "title=cellplace%3A infeasible::" in note and "motion break" in note and "wrap of joint 3" in note

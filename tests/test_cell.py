@@ -67,13 +67,20 @@ def test_fixed_base_stays_and_stations_move():
 
 
 def test_one_station_cell_gives_the_classic_answer(tmp_path):
-    classic = load_job(JOBS / "tray-7x9-kr6-edge.yaml")
+    """A cell judges its stations per pose (continuity off: the cell optimiser has no continuity
+    rows yet, docs/job-files.md), so the classic job it equals is the one with continuity: false."""
     text = (JOBS / "tray-7x9-kr6-edge.yaml").read_text()
+    assert "\noptimize:\n" in text and "continuity" not in text
+    classic_path = tmp_path / "classic.yaml"
+    classic_path.write_text(text.replace("\noptimize:\n", "\noptimize:\n  continuity: false\n", 1))
+    classic = load_job(classic_path)
+    assert not classic.optimize.continuity and load_job(JOBS / "tray-7x9-kr6-edge.yaml").optimize.continuity
     body = text[text.index("box:") :]
     cell_text = "robot: kuka-kr6-r700-sixx\ntool: {xyz: [0, 0, 120]}\nstations:\n  - name: tray\n" + textwrap.indent(
         body.replace("  objective: nearest\n  solver: slsqp\n", ""), "    "
     )
     cell = parse_cell(cell_text, file=str(tmp_path / "one.yaml"), job_dir=JOBS)
+    assert not cell.stations[0].job.optimize.continuity  # a cell keeps continuity off
     a = optimize_job(classic)
     b = optimize_cell_job(cell)
     assert a.feasible and b.feasible
@@ -86,7 +93,7 @@ def test_one_station_cell_gives_the_classic_answer(tmp_path):
     path = tmp_path / "one.yaml"
     path.write_text(cell_text)
     runner = CliRunner()
-    code_a, doc_a = _json(runner, "optimize", str(JOBS / "tray-7x9-kr6-edge.yaml"))
+    code_a, doc_a = _json(runner, "optimize", str(classic_path))
     code_b, doc_b = _json(runner, "optimize", str(path))
     assert code_a == code_b == 0
     station = doc_b["stations"][0]

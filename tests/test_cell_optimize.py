@@ -5,6 +5,8 @@ single-station problem, tied stations, and a cell that needs the base moved.
 SI units inside (m, rad). No timing.
 """
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -94,7 +96,10 @@ def test_base_moves_poses_by_the_inverse_motion(tray):
 
 
 def test_one_station_cell_equals_the_single_station_problem(tray):
-    classic = problem_from_job(tray)
+    # the cell problem has no continuity rows (cells keep continuity off): the single-station
+    # problem it equals is the job's with continuity: false (the tray job's default is on)
+    assert tray.optimize.continuity
+    classic = problem_from_job(replace(tray, optimize=replace(tray.optimize, continuity=False)))
     xyz, abc = tf.xyzabc_from_frame(tray.box2world)
     st = StationSpec("tray", tray.slot2box, tray.configuration, np.concatenate([xyz, abc]), classic.var, classic.bounds)
     one = CellProblem(tray.robot, tray.tool, np.zeros(6), (), np.zeros((0, 2)), [st], classic.angle_scale)

@@ -45,7 +45,12 @@ def test_the_workflow_is_well_formed():
 def test_the_workflow_steps_in_a_cell_repository(tmp_path):
     repo = tmp_path / "cell-design"
     (repo / "cells").mkdir(parents=True)
-    shutil.copy(JOBS / "hex-19.yaml", repo / "cells" / "hex-19.yaml")  # feasible
+    # feasible per pose: hex-19's C0 is not one motion (joint 3 wraps), so this job says
+    # continuity: false (the test is about the workflow's steps, not the motion)
+    text = (JOBS / "hex-19.yaml").read_text(encoding="utf-8")
+    assert "\noptimize:\n" in text and "continuity" not in text
+    hex19 = text.replace("\noptimize:\n", "\noptimize:\n  continuity: false\n", 1)
+    (repo / "cells" / "hex-19.yaml").write_text(hex19, encoding="utf-8")
     shutil.copy(JOBS / "paper-5x6.yaml", repo / "cells" / "paper-5x6.yaml")  # infeasible at C0
     env = dict(
         os.environ,

@@ -2,8 +2,10 @@
 
 import csv
 import json
+import re
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -113,33 +115,58 @@ def test_ik_table(runner):
 # ---------------------------------------------------------------------------- check
 
 
+def per_pose(path, name):
+    """A copy of the job at ``path`` with ``optimize: continuity: false`` (per-pose feasibility only)."""
+    text = Path(path).read_text(encoding="utf-8")
+    assert "continuity" not in text
+    text, n = re.subn(r"\noptimize:[^\n]*\n", "\\g<0>  continuity: false\n", text, count=1)
+    assert n == 1
+    out = Path(name)
+    out.write_text(text, encoding="utf-8")
+    return out
+
+
 @pytest.mark.parametrize(
-    ("name", "code"), [("paper-5x6.yaml", 1), ("plate-96-kr6.yaml", 0), ("hex-19.yaml", 0), ("impossible.yaml", 1)]
+    ("name", "code"), [("paper-5x6.yaml", 1), ("plate-96-kr6.yaml", 0), ("hex-19.yaml", 1), ("impossible.yaml", 1)]
 )
 def test_bundled_jobs_exit_codes(runner, name, code):
+    """hex-19: every pose feasible at C0, but not one motion (joint 3 wraps): exit 1 by default."""
     result = run(runner, "check", JOBS / name)
     assert result.exit_code == code, result.output
     assert "poses feasible" in result.output.splitlines()[-1]
 
 
-def test_check_frame_override_makes_paper_job_feasible(runner):
-    result = run(runner, "check", JOBS / "paper-5x6.yaml", "--frame", "350 -125 0 0 0 0")
+def test_check_frame_override_makes_paper_job_feasible(runner, tmp_path):
+    """--frame replaces C0: every pose feasible there (per pose: continuity: false); with the
+    default continuity on, the same frame is not one motion (joint 6 wraps): exit 1."""
+    lax = per_pose(JOBS / "paper-5x6.yaml", tmp_path / "paper.yaml")
+    result = run(runner, "check", lax, "--frame", "350 -125 0 0 0 0")
     assert result.exit_code == 0
     assert result.output.splitlines()[-1].startswith("30/30 poses feasible")
+    assert run(runner, "check", lax).output.splitlines()[-1].startswith("0/30 poses feasible")  # C0 is not
+    strict = run(runner, "check", JOBS / "paper-5x6.yaml", "--frame", "350 -125 0 0 0 0")
+    assert strict.exit_code == 1
+    assert strict.output.splitlines()[-1].startswith("30/30 poses feasible")
+    assert "motion breaks: wrap of joint 6 between" in strict.output
 
 
 def test_hex_c0_is_feasible_but_not_one_motion(runner, tmp_path):
-    """optimize: continuity: true makes a motion break fail check (exit 1); by default it is a warning."""
-    job = tmp_path / "hex.yaml"
+    """By default (continuity on) a motion break fails check (exit 1), as with continuity: true;
+    with optimize: continuity: false it is a warning (exit 0)."""
     text = (JOBS / "hex-19.yaml").read_text()
-    assert "\noptimize:\n" in text
+    assert "\noptimize:\n" in text and "continuity" not in text
+    job = tmp_path / "hex.yaml"
     job.write_text(text.replace("\noptimize:\n", "\noptimize:\n  continuity: true\n", 1))
-    lax = run(runner, "check", JOBS / "hex-19.yaml")
+    lax = run(runner, "check", per_pose(JOBS / "hex-19.yaml", tmp_path / "lax.yaml"))
+    default = run(runner, "check", JOBS / "hex-19.yaml")
     strict = run(runner, "check", job)
-    assert strict.exit_code == 1 and lax.exit_code == 0, lax.output
-    assert lax.output.splitlines()[-1].startswith("38/38 poses feasible")
-    assert "motion breaks (warning" in lax.output and "wrap of joint 3 between" in lax.output
-    assert "wrap of joint 3 between" in strict.output
+    assert strict.exit_code == default.exit_code == 1 and lax.exit_code == 0, lax.output
+    for r in (lax, default, strict):
+        assert r.output.splitlines()[-1].startswith("38/38 poses feasible")
+        assert "wrap of joint 3 between" in r.output
+    assert "motion breaks (warning" in lax.output
+    assert "(warning" not in default.output and "(warning" not in strict.output
+    assert default.output.replace(str(JOBS / "hex-19.yaml"), "J") == strict.output.replace(str(job), "J")
 
 
 def test_check_paper_job_summary_lists_failures(runner):
@@ -181,15 +208,17 @@ def test_check_config_option(runner):
 
 
 def test_check_csv(runner, tmp_path):
-    out = tmp_path / "poses.csv"
-    result = run(runner, "check", JOBS / "hex-19.yaml", "--csv", out)
+    job = per_pose(JOBS / "hex-19.yaml", tmp_path / "hex.yaml")  # feasible per pose (C0 is not one motion)
+    out = tmp_path / "csv" / "poses.csv"
+    out.parent.mkdir()
+    result = run(runner, "check", job, "--csv", out)
     assert result.exit_code == 0
     with out.open(newline="") as fh:
         rows = list(csv.reader(fh))
     assert tuple(rows[0]) == CSV_COLUMNS
     assert len(rows) == 1 + 38
     assert rows[1][:3] == ["0", "0", "approach"]
-    assert [p.name for p in tmp_path.iterdir()] == ["poses.csv"]  # no temp file left
+    assert [p.name for p in out.parent.iterdir()] == ["poses.csv"]  # no temp file left
 
 
 def test_check_csv_unwritable_leaves_nothing(runner, tmp_path):
@@ -365,10 +394,13 @@ def test_bad_command_lines(runner, args, fragments):
 def test_main_entry_point_exit_codes(tmp_path):
     """The console script's function: same exit codes outside CliRunner."""
     code = "import sys; from cellplace.cli import main; sys.argv = ['cellplace'] + sys.argv[1:]; main()"
-    ok = subprocess.run(
+    lax = per_pose(JOBS / "hex-19.yaml", tmp_path / "hex.yaml")  # feasible per pose
+    ok = subprocess.run([sys.executable, "-c", code, "check", str(lax)], cwd=ROOT, capture_output=True, text=True)
+    assert ok.returncode == 0, ok.stderr
+    no = subprocess.run(
         [sys.executable, "-c", code, "check", str(JOBS / "hex-19.yaml")], cwd=ROOT, capture_output=True, text=True
     )
-    assert ok.returncode == 0, ok.stderr
+    assert no.returncode == 1, no.stderr  # not one motion (continuity on by default)
     bad = subprocess.run(
         [sys.executable, "-c", code, "check", str(tmp_path / "x.yaml")], cwd=ROOT, capture_output=True, text=True
     )

@@ -2,8 +2,10 @@
 written, 141 for a reader that went away, capped error lines, the help for 'cellplace' alone."""
 
 import os
+import re
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 from conftest import JOBS, ROOT
@@ -20,6 +22,16 @@ from cellplace.cli.boundary import (
 from cellplace.errors import InputError
 
 MAIN = "import sys; from cellplace.cli import main; sys.argv = ['cellplace'] + sys.argv[1:]; main()"
+
+
+def per_pose(path, out):
+    """A copy of the job at ``path`` with ``optimize: continuity: false`` (per-pose feasibility only)."""
+    text = Path(path).read_text(encoding="utf-8")
+    assert "continuity" not in text
+    text, n = re.subn(r"\noptimize:[^\n]*\n", "\\g<0>  continuity: false\n", text, count=1)
+    assert n == 1
+    Path(out).write_text(text, encoding="utf-8")
+    return Path(out)
 
 
 def run_main(*args, code=MAIN, **kwargs):
@@ -151,16 +163,18 @@ def test_closed_stdout_is_exit_4_with_one_line(args):
 
 @pytest.mark.skipif(not os.path.exists("/dev/full"), reason="needs /dev/full")
 def test_stdout_failure_keeps_the_csv_written_before(tmp_path):
+    (tmp_path / "job").mkdir()
+    job = per_pose(JOBS / "hex-19.yaml", tmp_path / "job" / "hex.yaml")  # feasible per pose
     out = tmp_path / "poses.csv"
     with open("/dev/full", "w") as full:
-        proc = run_main("check", JOBS / "hex-19.yaml", "--json", "--csv", out, stdout=full, stderr=subprocess.PIPE)
+        proc = run_main("check", job, "--json", "--csv", out, stdout=full, stderr=subprocess.PIPE)
     assert proc.returncode == EXIT_OUTPUT
     reference = tmp_path / "ref" / "poses.csv"
     reference.parent.mkdir()
-    ok = run_main("check", JOBS / "hex-19.yaml", "--csv", reference, stdout=subprocess.DEVNULL)
+    ok = run_main("check", job, "--csv", reference, stdout=subprocess.DEVNULL)
     assert ok.returncode == 0
     assert out.read_bytes() == reference.read_bytes()  # whole, as without the failure
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["poses.csv", "ref"]  # no temporary file left
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["job", "poses.csv", "ref"]  # no temporary file left
 
 
 # ---------------------------------------------------------------------------- help and capped lines
@@ -271,8 +285,7 @@ def test_error_after_unflushed_output_keeps_its_code_and_one_line(monkeypatch, c
 
 
 def test_csv_that_is_the_job_file_is_refused(runner, tmp_path):
-    job = tmp_path / "job.yaml"
-    job.write_bytes((JOBS / "hex-19.yaml").read_bytes())
+    job = per_pose(JOBS / "hex-19.yaml", tmp_path / "job.yaml")  # feasible per pose (C0 is not one motion)
     before = job.read_bytes()
     for csv_path in (job, tmp_path / "." / "job.yaml"):
         result = runner.invoke(cli, ["check", str(job), "--csv", str(csv_path)])

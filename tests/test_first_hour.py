@@ -159,7 +159,12 @@ def test_job_file_takes_the_cli_frame_form(runner, tmp_path):
     text = re.sub(r"frame:[^\n]*\n  xyz: \[1500, 0, 0\]\n  abc: \[0, 0, 0\]\n", 'frame: "350 -125 0 0 0 0"\n', text)
     job = tmp_path / "job.yaml"
     job.write_text(text, encoding="utf-8")
-    assert run(runner, "check", job).exit_code == 0
+    # the frame is read as the CLI's --frame: every pose feasible there (at C0 none is); with
+    # continuity on (the default) the poses there are not one motion (joint 6 wraps): exit 1
+    res = run(runner, "check", job)
+    assert res.exit_code == 1 and res.output.splitlines()[-1].startswith("30/30 poses feasible")
+    assert "motion breaks: wrap of joint 6 between" in res.output
+    assert res.output == run(runner, "check", PAPER, "--frame", "350 -125 0 0 0 0").output.replace(str(PAPER), str(job))
     job.write_text(text.replace('"350 -125 0 0 0 0"', '"350 -125 0"'), encoding="utf-8")
     line = one_line(run(runner, "check", job))
     assert "frame: expected a frame {xyz: [x, y, z] (mm), abc: [a, b, c] (deg)}" in line and '"x y z a b c"' in line
