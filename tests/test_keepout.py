@@ -32,6 +32,12 @@ def job_of(extra="", config="front-up-noflip", variables="[x, y, z, a]", tmp=Non
     return parse_job(BASE.format(config=config, variables=variables) + extra, file="cell.yaml")
 
 
+#: the cell constraints per pose: C0 of BASE is not one motion (joint 3 wraps between (2,0)
+#: and (2,1)) and q4 sits at the -180 deg stop, so with continuity on these tests would be
+#: about the motion search, not the table, keep-out and floor
+PER_POSE = "  continuity: false\n"
+
+
 def test_no_keys_no_change():
     res = check(job_of())
     assert res.cell is None
@@ -182,10 +188,10 @@ def test_loading_errors():
 
 
 def test_keepout_respected_where_the_unconstrained_optimum_violates_it():
-    free = job_of()
+    free = job_of(PER_POSE)
     r0 = optimize(problem_from_job(free), maxiter=100)
     assert r0.feasible and r0.distance == 0.0  # C0 itself is reachable: the nearest optimum
-    job = job_of("  keepout: {radius: 350}\n  footprint_margin: 20\n")
+    job = job_of(PER_POSE + "  keepout: {radius: 350}\n  footprint_margin: 20\n")
     assert not verify(job, check(job, r0.frame))  # ... and it lies inside the keep-out
     r = optimize(problem_from_job(job), maxiter=100)
     after = check(job, r.frame)
@@ -196,7 +202,7 @@ def test_keepout_respected_where_the_unconstrained_optimum_violates_it():
 
 def test_table_and_floor_respected_by_the_optimum():
     job = job_of(
-        "  keepout: {radius: 350}\n  footprint_margin: 20\n  table: {rectangle: [[0, -600], [600, -40]]}\n"
+        PER_POSE + "  keepout: {radius: 350}\n  footprint_margin: 20\n  table: {rectangle: [[0, -600], [600, -40]]}\n"
         "  floor: {z: -100, clearance: 150}\n"
     )
     r = optimize(problem_from_job(job), maxiter=100)
@@ -221,11 +227,11 @@ def test_cli_check_exit_code_and_json(runner, tmp_path):
 
 
 def test_held_tolerance_counts_the_cell_constraints():
-    job = job_of("  keepout: {radius: 350}\n  footprint_margin: 20\n")
+    job = job_of(PER_POSE + "  keepout: {radius: 350}\n  footprint_margin: 20\n")
     r = optimize(problem_from_job(job), maxiter=100)
     assert verify(job, check(job, r.frame))
     # the optimum touches the keep-out (nearest to C0 inside it): any frame error breaks it
     assert r.tolerance.held < 1e-5
     assert r.tolerance.failure["what"] == "keep-out"
-    free = optimize(problem_from_job(job_of()), maxiter=100)
+    free = optimize(problem_from_job(job_of(PER_POSE)), maxiter=100)
     assert free.tolerance.held > 1e-3  # without the key the same box has room

@@ -26,6 +26,11 @@ from cellplace.units import DEG, MM
 from cellplace.virtual import solve_branch
 
 PAPER = JOBS / "paper-5x6.yaml"
+#: the paper job per pose (``continuity: false``): the tolerance machinery's reference. With
+#: continuity on (the default) its q4 sits at the -180 deg stop of the +-180 deg wrist at every
+#: placement, so any frame error that tilts the box makes joint 4 wrap: it holds no tolerance
+#: (test_a_tolerance_with_continuity_needs_one_motion_at_every_frame)
+PER_POSE = "  smoothing: 0.001\n  continuity: false"
 TOL = np.array([2 * MM] * 3 + [0.2 * DEG] * 3)
 
 
@@ -35,7 +40,7 @@ def with_spec(job, **kw):
 
 @pytest.fixture(scope="module")
 def paper():
-    return load_job(PAPER)
+    return with_spec(load_job(PAPER), continuity=False)
 
 
 @pytest.fixture(scope="module")
@@ -55,7 +60,9 @@ def paper_robust(paper):
 
 def interior(name):
     """(problem, x) at a feasible placement well inside the workspace (no pose near a boundary)."""
-    job = load_job(JOBS / f"{name}.yaml")
+    # per pose: the derivatives are of each pose's joints (the hand-placed paper frame is not
+    # one motion: its joint 4 wraps)
+    job = with_spec(load_job(JOBS / f"{name}.yaml"), continuity=False)
     problem = problem_from_job(job)
     if name == "paper-5x6":
         p = np.array([0.35, -0.125, 0.0, 0.0, 0.0, 0.0])  # the job file's hand-placed feasible frame
@@ -200,7 +207,9 @@ def test_robust_fixed_point_converges(paper, paper_nearest):
     assert d[-1] < 0.1 * d[0]  # contracting
 
 
-def test_an_unholdable_tolerance_is_reported_not_held(paper):
+def test_an_unholdable_tolerance_is_reported_not_held():
+    # the default (continuity on): its optimum holds +-99 mm per pose, not as one motion
+    paper = load_job(PAPER)
     big = np.array([99 * MM] * 3 + [9.9 * DEG] * 3)
     r = optimize_job(with_spec(paper, tolerance=big, max_iterations=30))
     assert r.tolerant is False
@@ -377,14 +386,15 @@ def test_bad_new_keys_exit_2(runner, write_file, case):
 
 
 def test_cli_reports_the_tolerance(runner, write_file, tmp_path):
-    result = run(runner, "optimize", PAPER, "--json")
+    paper = write_file("paper.yaml", PAPER.read_text().replace("  smoothing: 0.001", PER_POSE))
+    result = run(runner, "optimize", paper, "--json")
     assert result.exit_code == 0
     doc = json.loads(result.output)["tolerance"]
     assert 0 < doc["held_mm"] < 0.05 and doc["held_deg"] == pytest.approx(0.1 * doc["held_mm"])
     assert doc["first_failure"]["what"] == "reach" and doc["first_failure"]["joint"] is None
     assert "requested" not in doc
     text = PAPER.read_text().replace(
-        "  smoothing: 0.001", "  smoothing: 0.001\n  tolerance: {xyz: [2, 2, 2], abc: [0.2, 0.2, 0.2]}"
+        "  smoothing: 0.001", PER_POSE + "\n  tolerance: {xyz: [2, 2, 2], abc: [0.2, 0.2, 0.2]}"
     )
     path = write_file("tol.yaml", text)
     out = tmp_path / "out"
@@ -394,7 +404,7 @@ def test_cli_reports_the_tolerance(runner, write_file, tmp_path):
     assert "held (" in result.output
     report = (out / "report.md").read_text()
     assert "## Placement tolerance" in report and "requested tolerance" in report and "NOT held" not in report
-    result = run(runner, "optimize", PAPER, "--objective", "robust")
+    result = run(runner, "optimize", paper, "--objective", "robust")
     assert result.exit_code == 0 and "objective (robust): +-" in result.output
 
 
@@ -413,3 +423,25 @@ def test_the_uniform_ratio_in_si_is_the_documented_deg_per_mm():
     from cellplace.units import DEG, MM
 
     assert RATIO == pytest.approx(DEG_PER_MM * DEG / MM, rel=1e-15)
+
+
+def test_a_tolerance_with_continuity_needs_one_motion_at_every_frame(runner):
+    """With continuity on (the default) a held tolerance means ``check`` passes at every
+    perturbed frame, motion included: at this frame (joint 4 at its -180 deg stop at every
+    pose) each pose survives +-99 mm / 9.9 deg, but a frame error makes joint 4 wrap."""
+    paper = load_job(PAPER)  # the default: continuity on
+    big = np.array([99 * MM] * 3 + [9.9 * DEG] * 3)
+    x = np.array([0.14290535, -0.26721553, 0.11902106, 0.29930027])
+    per_pose = problem_from_job(with_spec(paper, continuity=False))
+    assert tl.check_tolerance(per_pose, x, big).held  # every pose, every frame
+    problem = problem_from_job(paper)
+    assert problem.motion is not None and exact_status(problem, x)[0]  # nominal: one motion
+    out = tl.check_tolerance(problem, x, big)
+    assert not out.held and out.failure["what"] == "motion"
+    # the independent verdict at the failing frame: check finds the break
+    bad = check(paper, tl.perturbed_frames(problem, x, out.failure["delta"][None])[0], configuration=0)
+    assert bad.all_feasible and not bad.ok
+    assert np.allclose(np.abs(check(paper, problem.box2world(x)).q[:, 3]), np.pi)  # q4 at the stop
+    # what a user sees for the bundled job: its optimum holds no tolerance, the motion breaks first
+    doc = json.loads(run(runner, "optimize", PAPER, "--json").output)["tolerance"]
+    assert doc["held_mm"] == 0 and doc["first_failure"]["what"] == "motion"

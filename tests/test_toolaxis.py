@@ -212,4 +212,5 @@ def test_optimiser_and_check_agree_on_every_joint(make_job, axis):
         feasible, _, _, q = exact_status(problem, np.array(x))
         res = check(job, problem.box2world(np.array(x)))
         assert np.allclose(q, res.q, atol=1e-9)
-        assert feasible == res.all_feasible
+        # the optimiser's verdict includes the motion (continuity on by default): check's ``ok``
+        assert feasible == res.ok

@@ -242,7 +242,28 @@ def _check_frames(problem, C, D):
             if not cell.all():
                 j = int(np.argmin(cell))
                 return False, _cell_failure(problem, Cb[j], res, n, j, D[i + j])
+        if getattr(problem, "motion", None) is not None:  # continuity on: every frame one motion too
+            bad = _motion_failure(problem, res.q.reshape(Cb.shape[0], n, 6), D[i : i + Cb.shape[0]])
+            if bad is not None:
+                return False, bad
     return True, None
+
+
+def _motion_failure(problem, Q, D):
+    """The failure record of the first of the frames' joints ``Q (M, N, 6)`` that is not one
+    motion (:func:`cellplace.continuity.continuity`, as ``check``), None if every one is:
+    ``what`` "motion", ``pose`` the first pose of its first break (``joint`` None: the
+    screens name a failure by its joint when one is given, and a break is not a limit)."""
+    from .. import continuity as ct
+
+    r, pairs = problem.robot, problem.motion
+    for j in range(Q.shape[0]):  # per frame (each vectorised over the poses)
+        wrist = np.abs(np.sin(r.theta_from_q(Q[j])[:, 4]))
+        m = ct.continuity(Q[j], r.lower, r.upper, pairs.index, pairs.operation, None, wrist)
+        if not m.continuous:
+            pose = int(m.events[0].a) if m.events else 0
+            return {"pose": pose, "what": "motion", "joint": None, "delta": np.asarray(D[j], float)}
+    return None
 
 
 def _linear_slack(problem, sens, D):
