@@ -628,9 +628,10 @@ def _step_from_previous(res):
 def verify(job, checked):
     """Whether ``checked`` (a :class:`CheckResult` of ``job``) is feasible by the exact check,
     keeps the job's ``optimize.min_margin`` (to 1e-9 rad) at every pose and the design keys
-    ``reach_margin``, ``min_elbow``, ``min_wrist`` (:func:`design_reasons`).
+    ``reach_margin``, ``min_elbow``, ``min_wrist`` (:func:`design_reasons`), and is one
+    motion when the job requires it (``optimize.continuity``: :attr:`CheckResult.ok`).
 
     The verdict of ``cellplace optimize``: the optimiser's own ``feasible`` flag is not trusted.
     """
-    ok = bool(checked.all_feasible and checked.margin_min.min() >= job.optimize.min_margin - 1e-9)
+    ok = bool(checked.ok and checked.margin_min.min() >= job.optimize.min_margin - 1e-9)
     return ok and not any(design_reasons(job, checked))

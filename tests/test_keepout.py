@@ -235,3 +235,14 @@ def test_held_tolerance_counts_the_cell_constraints():
     assert r.tolerance.failure["what"] == "keep-out"
     free = optimize(problem_from_job(job_of(PER_POSE)), maxiter=100)
     assert free.tolerance.held > 1e-3  # without the key the same box has room
+
+
+def test_verify_demands_one_motion_when_the_job_does():
+    """``verify`` (the verdict of optimize, batch, study and the API) agrees with ``check``'s
+    exit code: C0 of BASE is feasible per pose, but joint 6 wraps between neighbours."""
+    job = job_of()  # continuity on: the default
+    res = check(job)
+    assert res.all_feasible and res.motion_required and not res.continuous
+    assert not verify(job, res)
+    per_pose = job_of(PER_POSE)
+    assert verify(per_pose, check(per_pose))  # the same frame per pose: the motion is a warning
