@@ -233,8 +233,11 @@ def criterion_phase(problem: Problem, objective: Objective, x, q_ref, solver, ma
         cons.append(MotionContinuity())
     families = [c.family(problem, cache, objective.epigraph) for c in cons]
     # the objective's own bounds (nearest: the ball through x) for the plain problem only: with
-    # extra rows (a tolerance, design keys) the optimum may lie farther from C0 than x
-    bounds = problem.layout.bounds if extra else objective.phase_bounds(problem, x, solver)
+    # extra rows (a tolerance, design keys) the optimum may lie farther from C0 than x; so also
+    # for a cell with the design keys (its rows are the problem's own, no extra: _design_stage)
+    limits = getattr(problem, "limits", None)
+    design = limits is not None and getattr(limits, "has_design", False)
+    bounds = problem.layout.bounds if extra or design else objective.phase_bounds(problem, x, solver)
     x_start = x
     if objective.epigraph:
         t0, t_bounds = objective.epigraph_start(problem, cache.get(np.concatenate([x, [0.0]])), margin)
