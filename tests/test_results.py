@@ -207,8 +207,15 @@ def test_update_file_refused_when_the_updated_job_does_not_check(tmp_path):
 
     job_file = tmp_path / "job.yaml"
     shutil.copy(PAPER, job_file)
+    # the default (continuity on): FEASIBLE is feasible per pose but not one motion (joint 6
+    # wraps), so check exits 1 there and the guard refuses it too
+    ok, message, res = update_job_file(load_job(job_file), FEASIBLE)
+    assert not ok and message.startswith("not updated") and res.all_feasible and not res.continuous
+    # the guard per pose: continuity off
+    job_file.write_text(PAPER.read_text().replace("  smoothing: 0.001", "  smoothing: 0.001\n  continuity: false"))
     raw = job_file.read_bytes()
     job = load_job(job_file)
+    assert not job.optimize.continuity
     far = tf.frame_from_xyzabc(np.array([1400.0, 0, 0]) * MM, np.zeros(3))
     ok, message, res = update_job_file(job, far)
     assert not ok and message.startswith("not updated") and not res.all_feasible
