@@ -83,6 +83,10 @@ GLOBAL_JOBS = {
     "staircase-puma560": 1324.0,
     "grid-20x20-kr6-front": None,
 }
+#: one-motion references (mm) where the per-pose one above is not one motion (the default,
+#: continuity on, cannot reach it): benchmarks/reference_search.py with continuity=True, run
+#: 2026-12-15 (branch s2-continuity). A per-pose reference is a lower bound of the one-motion optimum.
+MOTION_REFERENCE = {"pallet-8x10-m20ia-behind": 519.5}
 LOCAL = SearchSpec(starts=0)
 SCALE_GRIDS = {30: (5, 6), 300: (15, 20), 3000: (50, 60), 30000: (150, 200)}
 SCALE_ROBOT = "kuka-kr6-r700-sixx"
@@ -225,7 +229,7 @@ def bench_transforms(args):
 # 2. scale
 
 
-def scale_job(n):
+def scale_job(n, continuity=False):
     """The 300 x 400 mm box with an nx x ny grid (N = nx ny), near the KR 6's workspace edge."""
     nx, ny = SCALE_GRIDS[n]
     data = {
@@ -240,6 +244,8 @@ def scale_job(n):
             "bounds": {"x": [-1000, 1000], "y": [-1000, 1000], "z": [-500, 500]},
             "objective": "nearest",
             "solver": "slsqp",
+            # per pose, as the rows of earlier runs (the default, one motion, is timed apart below)
+            "continuity": continuity,
         },
     }
     return job_from_data(data, file=f"<scale {nx}x{ny}>", job_dir=ROOT)
@@ -293,7 +299,10 @@ def worker_scale(n, repeat):
 
 def bench_scale(args):
     sizes = [n for n in SCALE_GRIDS if n <= args.max_poses]
-    section(f"2. scale: check and optimize vs poses ({SCALE_ROBOT}, 300 x 400 mm box, best of {args.repeat})")
+    section(
+        f"2. scale: check and optimize vs poses ({SCALE_ROBOT}, 300 x 400 mm box, per pose: continuity false, "
+        f"best of {args.repeat})"
+    )
     rows = []
     for n in sizes:
         rep = args.repeat if n < 30000 else max(2, args.repeat // 2)
@@ -318,6 +327,16 @@ def bench_scale(args):
             d["rss_peak_mb"],
             "MB",
             f"{d['rss_start_mb']:.0f} MB after imports; tracemalloc peak of one optimize {d['traced_peak_mb']:.1f} MB",
+        )
+    for n in [m for m in (300, 3000) if m <= args.max_poses and not args.quick]:
+        job = scale_job(n, continuity=True)  # the default: one motion, with the global stage
+        t, _, r = timed(lambda job=job: optimize_job(job, report_tolerance=False), 1)
+        row(
+            f"N = {n:>6,}: optimize, continuity on (the default), default search",
+            t * 1e3,
+            "ms",
+            f"one run; {r.starts} runs, {'feasible' if r.feasible else 'NOT feasible'}, "
+            f"{1e3 * r.distance:.1f} mm from C0",
         )
     by_n = {d["n"]: d for d in rows}
     if len(rows) >= 2:
@@ -409,8 +428,10 @@ def bench_gradients(args):
 # 4. the paper's job end to end
 
 
-def end_to_end(path, search=None):
+def end_to_end(path, search=None, continuity=None):
     job = load_job(path)
+    if continuity is not None:  # the default is on (one motion); False: per pose only
+        job = dataclasses.replace(job, optimize=dataclasses.replace(job.optimize, continuity=continuity))
     r = optimize_job(job, search=search, report_tolerance=False)
     c = check(job, r.frame)
     return r, c
@@ -452,6 +473,14 @@ def bench_paper(args):
         f"median {t_med * 1e3:.1f} ms; feasible by check: {c.all_feasible}",
     )
     row("  the same, --starts 0", t_e2e_loc * 1e3, "ms", f"feasible by check: {cl.all_feasible}")
+    end_to_end(PAPER_JOB, continuity=False)  # warm
+    t_pp, _, (rp, cp) = timed(lambda: end_to_end(PAPER_JOB, continuity=False), args.repeat)
+    row(
+        "  the same, continuity: false (per pose only; not one motion)",
+        t_pp * 1e3,
+        "ms",
+        f"{rp.starts} runs, {1e3 * rp.distance:.1f} mm from C0 (default, one motion: {1e3 * r.distance:.1f} mm)",
+    )
     if cold.returncode == 0:
         row("  the same, first call in a fresh process (imports included)", float(cold.stdout.split()[-1]) * 1e3, "ms")
     row("the paper (Weiss): 'below 10 s'", 10000.0, "ms", f"{10.0 / t_e2e:,.0f}x slower than cellplace")
@@ -462,13 +491,19 @@ def bench_paper(args):
         "plain implementation (per-pose solve, 2-point FD), end to end",
         t_plain * 1e3,
         "ms",
-        f"{t_plain / t_e2e:.0f}x cellplace; {plain['pose_solves']:,} single-pose solves; "
+        f"{t_plain / t_pp:.0f}x cellplace per pose (continuity: false, the same question); "
+        f"{plain['pose_solves']:,} single-pose solves; "
         f"{'feasible' if plain['feasible'] else 'NOT feasible'}, {1e3 * plain['distance']:.1f} mm from C0",
     )
     target(
-        "the paper's job <= 30 ms end to end in-process (default budget: C0 + 4 starts)",
-        t_e2e <= 0.030 and c.all_feasible,
+        "the paper's job <= 30 ms end to end in-process (default budget, continuity on: one motion)",
+        t_e2e <= 0.030 and c.ok,
         f"{t_e2e * 1e3:.1f} ms (--starts 0: {t_e2e_loc * 1e3:.1f} ms)",
+    )
+    target(
+        "the paper's job <= 30 ms end to end in-process (default budget, continuity: false)",
+        t_pp <= 0.030 and cp.all_feasible,
+        f"{t_pp * 1e3:.1f} ms",
     )
 
 
@@ -565,6 +600,8 @@ def bench_global(args):
         t_glob, _, rg = timed(lambda job=job: optimize_job(job, report_tolerance=False), repeat)
         t_loc, _, rl = timed(lambda job=job: optimize_job(job, search=LOCAL, report_tolerance=False), repeat)
         ref = GLOBAL_JOBS[name]
+        if job.optimize.continuity and name in MOTION_REFERENCE:
+            ref = MOTION_REFERENCE[name]
         loc = f"{1e3 * rl.distance:.1f} mm" if rl.feasible else "no feasible frame"
         note = f"{job.n_poses} poses, {problem.n_vars} variables; {len(X)} starts besides C0"
         row(f"{name}: global stage (search_starts)", t_stage * 1e3, "ms", note)
