@@ -32,6 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from . import check as chk
+from . import fileschema as fs
 from . import transforms as tf
 from .errors import InputError
 from .job import (
@@ -94,24 +95,9 @@ STATION_KEYS = {
     "relative_to",
 }
 BASE_KEYS = {"frame", "variables", "bounds"}
-#: the cell-level optimize keys (the variables and bounds belong to the base and the stations)
-CELL_OPTIMIZE_KEYS = {
-    "objective",
-    "solver",
-    "smoothing",
-    "angle_scale",
-    "min_margin",
-    "max_iterations",
-    "table",
-    "keepout",
-    "floor",
-    "footprint_margin",
-    "station_gap",
-    "reach_margin",
-    "min_elbow",
-    "min_wrist",
-    "tolerance",
-}
+#: the cell-level optimize keys (the variables and bounds belong to the base and the stations):
+#: those of the JSON Schema (cellplace/fileschema.py), one list for both
+CELL_OPTIMIZE_KEYS = set(fs.CELL["properties"]["optimize"]["properties"])
 CELL_OBJECTIVES = ("nearest", "margin", "manipulability", "feasibility")
 
 

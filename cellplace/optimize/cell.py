@@ -562,6 +562,18 @@ def _design_stage(problem, first, solver, objective, maxiter, progress):
     else:
         status = rs.BUDGET_INFEASIBLE if rec.exhausted else rs.INFEASIBLE
     phases = [dict(p, stage="without design keys") for p in first.phases] + [ph.as_dict()]
+    return _next_stage(problem, first, obj, rec, t0, x, (feasible, worst, v), status, phases, [ph])
+
+
+def _next_stage(problem, first, obj, rec, t0, x, exact, status, phases, phase_results, **more):
+    """``first`` (the result of the stage before) continued by a stage that ended at ``x``
+    with the exact check ``exact`` = ``(feasible, worst, v)``: counts and seconds added up,
+    ``phases`` (dicts) the records of both, ``phase_results`` the new stage's."""
+    import time
+
+    from . import result as rs
+
+    feasible, worst, v = exact
     return dataclasses.replace(
         first,
         x=x,
@@ -579,9 +591,10 @@ def _design_stage(problem, first, solver, objective, maxiter, progress):
         seconds=first.seconds + time.perf_counter() - t0,
         phases=phases,
         status=status,
-        phase_results=list(first.phase_results) + [ph],
+        phase_results=list(first.phase_results) + list(phase_results),
         verdict="feasible" if feasible else "not_found",
         failing=int(np.count_nonzero(~problem.pose_ok(x))),
+        **more,
     )
 
 
@@ -662,26 +675,18 @@ def _tolerance_stage(problem, first, solver, objective, maxiter, progress):
     held = all(c.held for c in checks)
     failure = next((c.failure for c in checks if not c.held), None)
     n_frames = sum(c.n_frames for c in checks)
-    return dataclasses.replace(
+    records = list(first.phases) + [dict(p.as_dict(), stage="tolerance") for p in phases]
+    return _next_stage(
+        problem,
         first,
-        x=x,
-        params=problem.params(x),
-        frame=problem.box2world(x),
-        feasible=feasible,
-        success=status in rs.SUCCESS,
-        message=rs.STATUS[status],
-        nit=first.nit + rec.counter["nit"],
-        nfev=first.nfev + rec.counter["nfev"],
-        njev=first.njev + rec.counter["njev"],
-        fun=float(obj.value(problem, x, worst, v)),
-        distance=problem.distance(x),
-        min_margin=worst,
-        seconds=first.seconds + time.perf_counter() - t0,
-        phases=list(first.phases) + [dict(p.as_dict(), stage="tolerance") for p in phases],
-        status=status,
-        phase_results=list(first.phase_results) + phases,
-        verdict="feasible" if feasible else "not_found",
-        failing=int(np.count_nonzero(~problem.pose_ok(x))),
+        obj,
+        rec,
+        t0,
+        x,
+        (feasible, worst, v),
+        status,
+        records,
+        phases,
         tolerance_requested=delta.copy(),
         tolerance_check=ToleranceCheck(held, n_frames, failure),
     )
