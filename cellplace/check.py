@@ -240,7 +240,8 @@ def check(job, box2world=None, configuration=None):
     s = job.configuration if configuration is None else kin.parse_config(configuration)
     targets = tcp_targets(job, box2world)  # (N, 4, 4)
     psi = _tool_angles(job, targets, s)  # an off-axis tool_axis: the angles first, then the transform
-    res = kin.ik(robot, targets if psi is None else _turned(targets, psi), job.tool)
+    turned = targets if psi is None else _turned(targets, psi)  # the TCP frames the joints reach
+    res = kin.ik(robot, turned, job.tool)
     q = res.q[:, s, :]
     q, tool_axis = _tool_axis(job, q) if psi is None else (q, psi)
     theta = robot.theta_from_q(q)  # DH angles (N, 6)
@@ -258,7 +259,7 @@ def check(job, box2world=None, configuration=None):
     margin_min, margin_joint = robot.worst_margin(q)
 
     wrist, _, bend, yoshikawa, inv_cond = _pose_measures(robot, q, theta, job.tool)
-    shoulder = target_shoulder_distance(robot, targets if psi is None else _turned(targets, psi), job.tool)
+    shoulder = target_shoulder_distance(robot, turned, job.tool)
     cell, cell_ok = _cell(job, box2world, theta, targets)
     # one motion: the joint values charted continuously along the visiting order
     motion = ct.continuity(q, lower, upper, job.index, job.operation, job.operation_names, wrist)
