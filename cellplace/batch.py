@@ -33,6 +33,7 @@ from pathlib import Path
 
 __all__ = [
     "EXIT_INTERNAL",
+    "result_checks",
     "BatchProgress",
     "LogProgress",
     "Outcome",
@@ -369,6 +370,26 @@ def load_outcome(path):
 SEARCH_OPTIONS = ("starts", "candidates", "seed", "workers")
 
 
+def result_checks(job, result, results=None):
+    """The exact checks of an optimisation, as ``cellplace optimize`` alone and in a batch
+    report them: ``(before, after, verified, checks)`` -- ``check`` at C0 and at the result's
+    frame (its configuration), whether the result is verified (``verify``: feasible, one
+    motion where required, and a requested tolerance held) and, with ``results`` (one per
+    configuration, ``--config auto``), the check of each (``after`` for the chosen one)."""
+    from .check import check, verify
+
+    s = result.configuration
+    before = check(job, box2world=job.box2world, configuration=s)
+    after = check(job, box2world=result.frame, configuration=s)
+    verified = verify(job, after) and result.tolerant is not False  # a requested tolerance must hold too
+    checks = None
+    if results is not None:
+        checks = [
+            after if r is result else check(job, box2world=r.frame, configuration=r.configuration) for r in results
+        ]
+    return before, after, verified, checks
+
+
 def optimize_job_file(
     path,
     out_dir=None,
@@ -414,7 +435,6 @@ def optimize_job_file(
         import dataclasses
 
         from . import report
-        from .check import check, verify
         from .optimize import optimize_all_configurations, optimize_job
         from .results import keep_outputs
 
@@ -425,15 +445,7 @@ def optimize_job_file(
             result, results = optimize_all_configurations(job, solver=solver, objective=objective, search=spec)
         else:
             result = optimize_job(job, configuration=config, solver=solver, objective=objective, search=spec)
-        s = result.configuration
-        before = check(job, box2world=job.box2world, configuration=s)
-        after = check(job, box2world=result.frame, configuration=s)
-        verified = verify(job, after) and result.tolerant is not False  # a requested tolerance must hold too
-        checks = None
-        if results is not None:
-            checks = [
-                after if r is result else check(job, box2world=r.frame, configuration=r.configuration) for r in results
-            ]
+        before, after, verified, checks = result_checks(job, result, results)
         written = []
         if out_dir is not None:
             Path(out_dir).mkdir(parents=True, exist_ok=True)

@@ -155,9 +155,8 @@ def command(
         )  # fmt: skip
         return
     (job_file,) = job_files
-    from ... import report
+    from ... import batch, report
     from ...cell import maybe_load_cell
-    from ...check import check, verify
     from ...documents import optimize_document
     from ...job import load_job
     from ...optimize import optimize_all_configurations, optimize_job
@@ -183,15 +182,7 @@ def command(
             result = optimize_job(
                 job, configuration=config, solver=solver, objective=objective, progress=callback, search=search
             )
-    s = result.configuration
-    before = check(job, box2world=job.box2world, configuration=s)
-    after = check(job, box2world=result.frame, configuration=s)
-    verified = verify(job, after) and result.tolerant is not False  # a requested tolerance must hold too
-    checks = None
-    if results is not None:
-        checks = [
-            after if r is result else check(job, box2world=r.frame, configuration=r.configuration) for r in results
-        ]
+    before, after, verified, checks = batch.result_checks(job, result, results)
 
     report_outcome(after, feasible=verified)
     stamp_text = _stamp_text() if stamp else None
