@@ -81,7 +81,10 @@ __all__ = [
     "abb_confdata",
     "abb_pose",
     "abb_quadrant",
+    "CellExportData",
+    "StationTag",
     "export",
+    "export_cell",
     "fanuc_config",
     "fanuc_turn",
     "fanuc_xyzwpr",
@@ -90,7 +93,9 @@ __all__ = [
     "kuka_xyzabc",
     "load_source",
     "prepare",
+    "prepare_cell",
     "render",
+    "render_cell",
     "staubli_config",
     "staubli_xyzrxryrz",
     "write",
@@ -129,6 +134,12 @@ UNVERIFIED = {
     ],
     "json": [],
 }
+
+#: what no source settled for a cell's files, printed in each of them besides the format's
+UNVERIFIED_CELL = [
+    "a cell: station k (visiting order) is given BASE_DATA[k] / UFRAME[k] / its own work object and names with"
+    " S<k>; these numbers are assumptions about the controller's set-up",
+]
 
 
 # --------------------------------------------------------------------------------------
@@ -251,6 +262,9 @@ class ExportData:
     q: np.ndarray
     labels: list
     generated: str
+    #: a cell's station (:class:`StationTag`), None for a single job: then every name and number is
+    #: the single job's (``BASE_DATA[1]``, ``XCP1``, ``wobjBox``, ``UF 1``, ``fBox``)
+    station: object = None
 
     @property
     def n(self):
@@ -259,6 +273,23 @@ class ExportData:
     @property
     def name(self):
         return kin.CONFIG_NAMES[self.configuration]
+
+
+@dataclass(frozen=True)
+class StationTag:
+    """A station of a cell in the export: ``number`` 1.. in the visiting order (its ``BASE_DATA``,
+    ``UFRAME`` number and the ``S<number>`` in its names), ``name``, ``of`` the number of stations,
+    ``cell`` the cell's name, ``relative_to`` the station it is tied to (or None)."""
+
+    number: int
+    name: str
+    of: int
+    cell: str
+    relative_to: str | None = None
+
+    @property
+    def tag(self):
+        return f"S{self.number}"
 
 
 def prepare(job, box2world=None, configuration=None, generated=None):
@@ -323,22 +354,86 @@ def _quat(x):
     return _f(x, 9)
 
 
+def _sanitize(name):
+    return re.sub(r"[^A-Za-z0-9_]", "_", str(name)).strip("_") or "cellplace"
+
+
 def _stem(data):
-    text = re.sub(r"[^A-Za-z0-9_]", "_", str(data.job.name)).strip("_") or "cellplace"
-    return text
+    """The files' and modules' base name: the job's name; a cell's station ``S<k>_<station>``
+    (the number first, so that names cut to a controller's length stay distinct)."""
+    if data.station is not None:
+        return f"{data.station.tag}_{_sanitize(data.station.name)}"
+    return _sanitize(data.job.name)
+
+
+def _ids(data):
+    """The names declared in the files and the frame number: a single job's, or a station's
+    with its tag (every station's file can be loaded beside the others: no name twice)."""
+    st = data.station
+    if st is None:
+        return {
+            "number": 1,
+            "krl_box_world": "CP_BOX_WORLD",
+            "krl_box_robot": "CP_BOX_ROBOT",
+            "krl_tool": "CP_TOOL",
+            "krl_pos": "XCP",
+            "krl_axis": "XCPJ",
+            "rapid_tool": "tCellplace",
+            "rapid_wobj": "wobjBox",
+            "rapid_wobj_base": "wobjBoxBase",
+            "rapid_pos": "pCp",
+            "rapid_joint": "jCp",
+            "val3_frame": "fBox",
+            "val3_tool": "tCellplace",
+            "val3_pos": "pCp",
+            "val3_joint": "jCp",
+        }
+    t = st.tag
+    return {
+        "number": st.number,
+        "krl_box_world": f"CP_{t}_BOX_WORLD",
+        "krl_box_robot": f"CP_{t}_BOX_ROBOT",
+        "krl_tool": f"CP_{t}_TOOL",
+        "krl_pos": f"X{t}_P",
+        "krl_axis": f"X{t}_J",
+        "rapid_tool": f"tCp{t}",
+        "rapid_wobj": f"wobj{t}",
+        "rapid_wobj_base": f"wobj{t}Base",
+        "rapid_pos": f"p{t}_",
+        "rapid_joint": f"j{t}_",
+        "val3_frame": f"f{t}",
+        "val3_tool": f"t{t}",
+        "val3_pos": f"p{t}",
+        "val3_joint": f"j{t}",
+    }
 
 
 def _header_lines(data, fmt):
     job = data.job
-    lines = [
-        f"cellplace {__version__} export, format {fmt}",
-        f"job: {job.name} ({Path(job.file).as_posix()}), robot: {job.robot.name}",
-        f"generated: {data.generated}",
-        f"configuration: {data.configuration} {data.name}; {data.n} poses, all feasible (cellplace check)",
-        "targets: TCP relative to the box frame (the base / work object / user frame below), mm and deg",
-        "NOT VERIFIED:",
-    ]
-    lines += [f"  - {item}" for item in UNVERIFIED["all"] + UNVERIFIED[fmt]]
+    st = data.station
+    if st is None:
+        lines = [
+            f"cellplace {__version__} export, format {fmt}",
+            f"job: {job.name} ({Path(job.file).as_posix()}), robot: {job.robot.name}",
+            f"generated: {data.generated}",
+            f"configuration: {data.configuration} {data.name}; {data.n} poses, all feasible (cellplace check)",
+            "targets: TCP relative to the box frame (the base / work object / user frame below), mm and deg",
+            "NOT VERIFIED:",
+        ]
+    else:
+        tied = f", tied to station {st.relative_to}" if st.relative_to else ""
+        lines = [
+            f"cellplace {__version__} export, format {fmt}",
+            f"cell: {st.cell} ({Path(job.file).as_posix()}), station {st.number} of {st.of}: {st.name}{tied}, "
+            f"robot: {job.robot.name}",
+            f"generated: {data.generated}",
+            f"configuration: {data.configuration} {data.name}; {data.n} poses, all feasible (cellplace check of the cell)",
+            f"robot base in the cell world (base2world), x y z a b c (Rz Ry Rx): {_plain_frame(data.base2world)}",
+            f"targets: TCP relative to station {st.name}'s frame (the base / work object / user frame below), mm and deg",
+            "NOT VERIFIED:",
+        ]
+    cell = [] if data.station is None else UNVERIFIED_CELL
+    lines += [f"  - {item}" for item in UNVERIFIED["all"] + UNVERIFIED[fmt] + cell]
     return lines
 
 
@@ -358,21 +453,24 @@ def _kuka_name(prefix, i):
 def render_krl(data):
     """KUKA: one .dat data list with FRAME, E6POS and E6AXIS declarations."""
     stem = _stem(data)
+    ids = _ids(data)
+    base = f"BASE_DATA[{ids['number']}]"
     module = f"CP_{stem}"[:24].upper()
     out = ["&ACCESS RVP", "&REL 1", f"DEFDAT {module} PUBLIC"]
     out += [f"; {line}" for line in _header_lines(data, "krl")]
+    held = "the box" if data.station is None else f"station {data.station.name}"
     out += [
-        "; Frames to type in (BASE_DATA[1] holds the box, TOOL_DATA[1] the tool):",
+        f"; Frames to type in ({base} holds {held}, TOOL_DATA[1] the tool):",
         f"; $ROBROOT (robot base in $WORLD, the job's base2world) = {{{_kuka_frame(data.base2world)}}}",
-        "; BASE_DATA[1] is relative to $WORLD: use CP_BOX_WORLD with that $ROBROOT,",
-        "; or CP_BOX_ROBOT when $ROBROOT = $NULLFRAME (world = robot base). As $config.dat lines:",
-        f";   BASE_DATA[1]={{{_kuka_frame(data.box2world)}}}",
-        f";   BASE_DATA[1]={{{_kuka_frame(data.box2base)}}}   ($ROBROOT = $NULLFRAME)",
+        f"; {base} is relative to $WORLD: use {ids['krl_box_world']} with that $ROBROOT,",
+        f"; or {ids['krl_box_robot']} when $ROBROOT = $NULLFRAME (world = robot base). As $config.dat lines:",
+        f";   {base}={{{_kuka_frame(data.box2world)}}}",
+        f";   {base}={{{_kuka_frame(data.box2base)}}}   ($ROBROOT = $NULLFRAME)",
         f";   TOOL_DATA[1]={{{_kuka_frame(data.tool)}}}",
-        f"DECL GLOBAL FRAME CP_BOX_WORLD={{{_kuka_frame(data.box2world)}}}",
-        f"DECL GLOBAL FRAME CP_BOX_ROBOT={{{_kuka_frame(data.box2base)}}}",
-        f"DECL GLOBAL FRAME CP_TOOL={{{_kuka_frame(data.tool)}}}",
-        f"; E6POS relative to BASE_DATA[1] with TOOL_DATA[1]; S/T from configuration {data.name}",
+        f"DECL GLOBAL FRAME {ids['krl_box_world']}={{{_kuka_frame(data.box2world)}}}",
+        f"DECL GLOBAL FRAME {ids['krl_box_robot']}={{{_kuka_frame(data.box2base)}}}",
+        f"DECL GLOBAL FRAME {ids['krl_tool']}={{{_kuka_frame(data.tool)}}}",
+        f"; E6POS relative to {base} with TOOL_DATA[1]; S/T from configuration {data.name}",
     ]
     status = kuka_status(data.configuration)
     ext = ",".join(f"E{i} 0.0" for i in range(1, 7))
@@ -380,10 +478,10 @@ def render_krl(data):
         t = int(kuka_turn(data.q[i]))
         out.append(f"; pose {i + 1}: {data.labels[i]}, S 'B{status:03b}', T 'B{t:06b}'")
         out.append(
-            f"DECL GLOBAL E6POS {_kuka_name('XCP', i)}={{{_kuka_frame(data.tcp2box[i])},S {status},T {t},{ext}}}"
+            f"DECL GLOBAL E6POS {_kuka_name(ids['krl_pos'], i)}={{{_kuka_frame(data.tcp2box[i])},S {status},T {t},{ext}}}"
         )
         joints = ",".join(f"A{j + 1} {_deg(v)}" for j, v in enumerate(data.q[i] / DEG))
-        out.append(f"DECL GLOBAL E6AXIS {_kuka_name('XCPJ', i)}={{{joints},{ext}}}")
+        out.append(f"DECL GLOBAL E6AXIS {_kuka_name(ids['krl_axis'], i)}={{{joints},{ext}}}")
     out.append("ENDDAT")
     # KRL wants the DEFDAT name to be the file's name
     return {f"{module.lower()}.dat": "\n".join(out) + "\n"}
@@ -397,27 +495,29 @@ def _rapid_pose(frame):
 def render_rapid(data):
     """ABB: one RAPID module with tooldata, wobjdata, robtarget and jointtarget declarations."""
     stem = _stem(data)
+    ids = _ids(data)
     out = [f"MODULE CP_{stem}"[:39]]
     out += [f"  ! {line}" for line in _header_lines(data, "rapid")]
     nine = ",".join(["9E+09"] * 6)
+    box = "box" if data.station is None else f"station {data.station.name}"
     out += [
         "  ! tool: tframe relative to tool0; load data are placeholders (see NOT VERIFIED)",
-        f"  PERS tooldata tCellplace:=[TRUE,{_rapid_pose(data.tool)},[1,[0,0,1],[1,0,0,0],0,0,0]];",
-        "  ! box: uframe relative to the world frame (the robot base sits at the job's base2world)",
-        f'  PERS wobjdata wobjBox:=[FALSE,TRUE,"",{_rapid_pose(data.box2world)},[[0,0,0],[1,0,0,0]]];',
-        "  ! the same box with uframe relative to the robot base (use when world = robot base)",
-        f'  PERS wobjdata wobjBoxBase:=[FALSE,TRUE,"",{_rapid_pose(data.box2base)},[[0,0,0],[1,0,0,0]]];',
-        f"  ! robtargets relative to wobjBox; confdata [cf1,cf4,cf6,cfx] of configuration {data.name}",
+        f"  PERS tooldata {ids['rapid_tool']}:=[TRUE,{_rapid_pose(data.tool)},[1,[0,0,1],[1,0,0,0],0,0,0]];",
+        f"  ! {box}: uframe relative to the world frame (the robot base sits at the job's base2world)",
+        f'  PERS wobjdata {ids["rapid_wobj"]}:=[FALSE,TRUE,"",{_rapid_pose(data.box2world)},[[0,0,0],[1,0,0,0]]];',
+        f"  ! the same {box} with uframe relative to the robot base (use when world = robot base)",
+        f'  PERS wobjdata {ids["rapid_wobj_base"]}:=[FALSE,TRUE,"",{_rapid_pose(data.box2base)},[[0,0,0],[1,0,0,0]]];',
+        f"  ! robtargets relative to {ids['rapid_wobj']}; confdata [cf1,cf4,cf6,cfx] of configuration {data.name}",
     ]
     for i in range(data.n):
         cf = abb_confdata(data.configuration, data.q[i])
         out.append(f"  ! pose {i + 1}: {data.labels[i]}")
         out.append(
-            f"  CONST robtarget pCp{i + 1}:={_rapid_pose(data.tcp2box[i])[:-1]},"
+            f"  CONST robtarget {ids['rapid_pos']}{i + 1}:={_rapid_pose(data.tcp2box[i])[:-1]},"
             f"[{','.join(str(c) for c in cf)}],[{nine}]];"
         )
         joints = ",".join(_deg(v) for v in data.q[i] / DEG)
-        out.append(f"  CONST jointtarget jCp{i + 1}:=[[{joints}],[{nine}]];")
+        out.append(f"  CONST jointtarget {ids['rapid_joint']}{i + 1}:=[[{joints}],[{nine}]];")
     out.append("ENDMODULE")
     return {f"{stem}.mod": "\n".join(out) + "\n"}
 
@@ -443,9 +543,11 @@ def render_fanuc(data):
     stem = _stem(data)
     name = re.sub(r"[^A-Z0-9_]", "_", f"CP_{stem}".upper())[:30]
     jname = name[:28] + "_J"
+    uf = _ids(data)["number"]
+    box = "box" if data.station is None else f"station {data.station.name}"
     comments = _header_lines(data, "fanuc") + [
-        f"UFRAME[1] (box, rel. to robot world = base): {_fanuc_frame(data.box2base)}",
-        f"UFRAME[1] if the cell world is FANUC's world: {_fanuc_frame(data.box2world)}",
+        f"UFRAME[{uf}] ({box}, rel. to robot world = base): {_fanuc_frame(data.box2base)}",
+        f"UFRAME[{uf}] if the cell world is FANUC's world: {_fanuc_frame(data.box2world)}",
         f"UTOOL[1]: {_fanuc_frame(data.tool)}",
     ]
     comments = [c.replace(";", ",") for c in comments]
@@ -456,7 +558,7 @@ def render_fanuc(data):
         cart += [
             f"P[{i + 1}]{{",
             "   GP1:",
-            f"\tUF : 1, UT : 1,\t\tCONFIG : '{fanuc_config(data.configuration, data.q[i])}',",
+            f"\tUF : {uf}, UT : 1,\t\tCONFIG : '{fanuc_config(data.configuration, data.q[i])}',",
             f"\tX = {_mm(xyz[0])}  mm,\tY = {_mm(xyz[1])}  mm,\tZ = {_mm(xyz[2])}  mm,",
             f"\tW = {_deg(wpr[0])} deg,\tP = {_deg(wpr[1])} deg,\tR = {_deg(wpr[2])} deg",
             "};",
@@ -465,7 +567,7 @@ def render_fanuc(data):
         joint += [
             f"P[{i + 1}]{{",
             "   GP1:",
-            "\tUF : 1, UT : 1,",
+            f"\tUF : {uf}, UT : 1,",
             f"\tJ1 = {_deg(qd[0])} deg,\tJ2 = {_deg(qd[1])} deg,\tJ3 = {_deg(qd[2])} deg,",
             f"\tJ4 = {_deg(qd[3])} deg,\tJ5 = {_deg(qd[4])} deg,\tJ6 = {_deg(qd[5])} deg",
             "};",
@@ -492,12 +594,13 @@ def _xml_comment(text):
 def render_staubli(data):
     """Stäubli: one VAL3 data file (.dtx) with frame, tool, pointRx and jointRx arrays."""
     stem = _stem(data)
+    ids = _ids(data)
     shoulder, elbow, wrist = staubli_config(data.configuration)
     head = "\n".join(f"  {_xml_comment(line)}" for line in _header_lines(data, "staubli"))
     cell = _xml_comment(f"the box relative to the cell world instead: {_val3_trsf(data.box2world)}")
     points = "\n".join(
         f'        <Value key="{i}" {_val3_trsf(data.tcp2box[i])} shoulder="{shoulder}" elbow="{elbow}" '
-        f'wrist="{wrist}" fatherId="fBox[0]" />'
+        f'wrist="{wrist}" fatherId="{ids["val3_frame"]}[0]" />'
         for i in range(data.n)
     )
     joints = "\n".join(
@@ -508,21 +611,21 @@ def render_staubli(data):
     text = f"""<?xml version="1.0" encoding="utf-8"?>
 <!--
 {head}
-  fBox: the box relative to world[0] (the robot base); {cell}
+  {ids["val3_frame"]}: the {"box" if data.station is None else "station " + data.station.name} relative to world[0] (the robot base); {cell}
 {keys}
 -->
 <Database xmlns:xsi="http://www.w3.org/2001/XMLSchema-instance" xmlns="http://www.staubli.com/robotics/VAL3/Data/2">
   <Datas>
-    <Data name="fBox" access="public" xsi:type="array" type="frame" size="1">
+    <Data name="{ids["val3_frame"]}" access="public" xsi:type="array" type="frame" size="1">
         <Value key="0" {_val3_trsf(data.box2base)} fatherId="world[0]" />
     </Data>
-    <Data name="tCellplace" access="public" xsi:type="array" type="tool" size="1">
+    <Data name="{ids["val3_tool"]}" access="public" xsi:type="array" type="tool" size="1">
         <Value key="0" {_val3_trsf(data.tool)} fatherId="flange[0]" />
     </Data>
-    <Data name="pCp" access="public" xsi:type="array" type="pointRx" size="{data.n}">
+    <Data name="{ids["val3_pos"]}" access="public" xsi:type="array" type="pointRx" size="{data.n}">
 {points}
     </Data>
-    <Data name="jCp" access="public" xsi:type="array" type="jointRx" size="{data.n}">
+    <Data name="{ids["val3_joint"]}" access="public" xsi:type="array" type="jointRx" size="{data.n}">
 {joints}
     </Data>
   </Datas>
@@ -646,6 +749,19 @@ def render_json(data):
         "job_name": data.job.name,
         "robot": data.job.robot.name,
         "generated": data.generated,
+        **(
+            {}
+            if data.station is None
+            else {
+                "cell": {
+                    "name": data.station.cell,
+                    "station": data.station.name,
+                    "number": data.station.number,
+                    "of": data.station.of,
+                    "relative_to": data.station.relative_to,
+                }
+            }
+        ),
         "configuration": data.configuration,
         "configuration_name": data.name,
         "not_verified": UNVERIFIED["all"] + [f"{fmt}: {item}" for fmt in FORMATS for item in UNVERIFIED[fmt]],
@@ -689,7 +805,9 @@ def write(files, out_dir):
 
 def load_source(spec):
     """The job of ``RESULT|JOB``: an ``optimize --out`` folder (its ``result.yaml``, a complete job
-    whose frame is the optimum) or a job YAML file."""
+    whose frame is the optimum) or a job YAML file; a cell job (``stations:``) gives its
+    :class:`~cellplace.cell.Cell` (export it with :func:`export_cell`)."""
+    from .cell import maybe_load_cell
     from .job import load_job
 
     path = Path(spec)
@@ -698,9 +816,270 @@ def load_source(spec):
         if not result.is_file():
             raise InputError(path, "(folder)", "expected an 'optimize --out' folder holding result.yaml, or a job YAML")
         path = result
-    return load_job(path)
+    cell = maybe_load_cell(path)
+    return cell if cell is not None else load_job(path)
 
 
 def export(job, fmt, box2world=None, configuration=None, generated=None):
     """:func:`prepare` then :func:`render`: the files (name -> text) of one format."""
     return render(prepare(job, box2world=box2world, configuration=configuration, generated=generated), fmt)
+
+
+# --------------------------------------------------------------------------------------
+# cells: one file set per station and one file of the cell's frames
+
+
+@dataclass(eq=False)
+class CellExportData:
+    """What :func:`render_cell` writes for a cell, SI inside: ``stations`` one :class:`ExportData`
+    per station in the visiting order (each with its :class:`StationTag`, its targets relative
+    to its own frame, in its configuration, the base at ``base2world``); ``tool`` (4, 4)."""
+
+    cell: object
+    base2world: np.ndarray
+    tool: np.ndarray
+    stations: list
+    generated: str
+
+    @property
+    def name(self):
+        return str(self.cell.name)
+
+
+def prepare_cell(cell, base2world=None, station2world=None, configurations=None, generated=None):
+    """Check the cell at the given frames (default its own; ``station2world`` and
+    ``configurations`` in stacking order, as :func:`cellplace.cell.check_cell` takes them)
+    -> :class:`CellExportData`.
+
+    Raises :class:`InputError` (``<cell file>: stations: ...``) unless the cell is feasible
+    by its exact check (every station verified, ``station_gap`` kept): export writes only a
+    cell that works as a whole."""
+    import dataclasses
+
+    from .cell import check_cell, station_job
+
+    checked = check_cell(cell, base2world, station2world, configurations)
+    if not checked.feasible:
+        bad = []
+        for i in cell.visit:
+            if not checked.verified[i]:
+                r = checked.results[i]
+                why = (
+                    r.summary(max_items=2)
+                    if not r.all_feasible
+                    else "every pose reachable and within limits, not verified (min_margin, design keys or station_gap)"
+                )
+                bad.append(f"station {cell.stations[i].name}: {why}")
+        raise InputError(
+            cell.file,
+            "stations",
+            f"the cell is not feasible at these frames ({'; '.join(bad) or 'a requested tolerance is not held'}); "
+            "export writes only a cell at which every station is feasible",
+        )
+    if generated is None:
+        generated = _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")
+    stations = []
+    for k, i in enumerate(cell.visit):
+        s = cell.stations[i]
+        r = checked.results[i]
+        job = station_job(cell, i, checked.base2world, r.box2world, r.configuration)
+        data = prepare(job, box2world=r.box2world, configuration=r.configuration, generated=generated)
+        tag = StationTag(k + 1, s.name, len(cell.stations), str(cell.name), s.relative_to)
+        stations.append(dataclasses.replace(data, station=tag))
+    return CellExportData(cell, checked.base2world, np.asarray(cell.tool, dtype=float), stations, generated)
+
+
+def _cell_header_lines(cdata, fmt):
+    cell = cdata.cell
+    lines = [
+        f"cellplace {__version__} export, format {fmt}: the frames of cell {cdata.name}",
+        f"cell: {cdata.name} ({Path(cell.file).as_posix()}), robot: {cell.robot.name}, "
+        f"{len(cdata.stations)} stations, all feasible (cellplace check of the cell)",
+        f"generated: {cdata.generated}",
+        "stations (visiting order): "
+        + ", ".join(f"{d.station.tag} {d.station.name} (configuration {d.name})" for d in cdata.stations),
+        "each station's targets are in its own file(s), relative to its frame below",
+        "NOT VERIFIED:",
+    ]
+    lines += [f"  - {item}" for item in UNVERIFIED["all"] + UNVERIFIED[fmt] + UNVERIFIED_CELL]
+    return lines
+
+
+def _cell_stem(cdata):
+    return f"{_sanitize(cdata.name)}_cell"
+
+
+def render_cell_krl(cdata):
+    module = f"CP_{_cell_stem(cdata)}"[:24].upper()
+    out = ["&ACCESS RVP", "&REL 1", f"DEFDAT {module} PUBLIC"]
+    out += [f"; {line}" for line in _cell_header_lines(cdata, "krl")]
+    out += [
+        f"; $ROBROOT (robot base in $WORLD, the cell's base2world) = {{{_kuka_frame(cdata.base2world)}}}",
+        "; Per station its base as $config.dat lines, relative to $WORLD with that $ROBROOT,",
+        "; or (second line) relative to the robot base when $ROBROOT = $NULLFRAME:",
+    ]
+    for d in cdata.stations:
+        n = d.station.number
+        out += [
+            f";   BASE_DATA[{n}]={{{_kuka_frame(d.box2world)}}}   ; station {d.station.name}",
+            f";   BASE_DATA[{n}]={{{_kuka_frame(d.box2base)}}}   ; station {d.station.name} ($ROBROOT = $NULLFRAME)",
+        ]
+    out += [
+        f";   TOOL_DATA[1]={{{_kuka_frame(cdata.tool)}}}",
+        f"DECL GLOBAL FRAME CP_ROBROOT={{{_kuka_frame(cdata.base2world)}}}",
+        "ENDDAT",
+    ]
+    return {f"{module.lower()}.dat": "\n".join(out) + "\n"}
+
+
+def render_cell_rapid(cdata):
+    out = [f"MODULE CP_{_cell_stem(cdata)}"[:39]]
+    out += [f"  ! {line}" for line in _cell_header_lines(cdata, "rapid")]
+    out += [
+        "  ! the robot base in the world frame (system parameters: Motion, Robot, base frame)",
+        f"  CONST pose cpBaseInWorld:={_rapid_pose(cdata.base2world)};",
+        "  ! per station (its module declares the same frames as wobjdata): uframe in the world, in the robot base",
+    ]
+    for d in cdata.stations:
+        t = d.station.tag
+        out.append(f"  CONST pose cp{t}InWorld:={_rapid_pose(d.box2world)};")
+        out.append(f"  CONST pose cp{t}InBase:={_rapid_pose(d.box2base)};")
+    out.append("ENDMODULE")
+    return {f"{_cell_stem(cdata)}.mod": "\n".join(out) + "\n"}
+
+
+def render_cell_fanuc(cdata):
+    name = re.sub(r"[^A-Z0-9_]", "_", f"CP_{_cell_stem(cdata)}".upper())[:30]
+    comments = _cell_header_lines(cdata, "fanuc") + [
+        f"robot base in the cell world: {_fanuc_frame(cdata.base2world)}",
+    ]
+    for d in cdata.stations:
+        n = d.station.number
+        comments += [
+            f"UFRAME[{n}] (station {d.station.name}, rel. to robot world = base): {_fanuc_frame(d.box2base)}",
+            f"UFRAME[{n}] if the cell world is FANUC's world: {_fanuc_frame(d.box2world)}",
+        ]
+    comments.append(f"UTOOL[1]: {_fanuc_frame(cdata.tool)}")
+    comments = [c.replace(";", ",") for c in comments]
+    return {f"{name.lower()}.ls": _fanuc_ls(name, comments, [], [])}
+
+
+def render_cell_staubli(cdata):
+    head = "\n".join(f"  {_xml_comment(line)}" for line in _cell_header_lines(cdata, "staubli"))
+    base = _xml_comment(f"robot base in the cell world: {_val3_trsf(cdata.base2world)}")
+    world = "\n".join(
+        f"  key {k}: station {d.station.name}; in the cell world: {_xml_comment(_val3_trsf(d.box2world))}"
+        for k, d in enumerate(cdata.stations)
+    )
+    values = "\n".join(
+        f'        <Value key="{k}" {_val3_trsf(d.box2base)} fatherId="world[0]" />'
+        for k, d in enumerate(cdata.stations)
+    )
+    text = f"""<?xml version="1.0" encoding="utf-8"?>
+<!--
+{head}
+  {base}
+  fStations: every station's frame relative to world[0] (the robot base), key = station number - 1
+{world}
+-->
+<Database xmlns:xsi="http://www.w3.org/2001/XMLSchema-instance" xmlns="http://www.staubli.com/robotics/VAL3/Data/2">
+  <Datas>
+    <Data name="fStations" access="public" xsi:type="array" type="frame" size="{len(cdata.stations)}">
+{values}
+    </Data>
+  </Datas>
+</Database>
+"""
+    return {f"{_cell_stem(cdata)}.dtx": text}
+
+
+CELL_FRAME_COLUMNS = ("frame", "station", "relative_to", "x_mm", "y_mm", "z_mm", "a_deg", "b_deg", "c_deg")
+
+
+def render_cell_robodk(cdata):
+    import csv
+    import io
+
+    buf = io.StringIO()
+    for line in _cell_header_lines(cdata, "robodk"):
+        buf.write(f"# {line}\n")
+    buf.write("# frames x y z a b c = Trans Rz(a) Ry(b) Rx(c); relative_to: world, base (the robot base) or flange\n")
+    writer = csv.writer(buf, lineterminator="\n")
+    writer.writerow(CELL_FRAME_COLUMNS)
+
+    def row(name, station, rel, frame):
+        xyz, abc = kuka_xyzabc(frame)
+        writer.writerow([name, station, rel, *(_mm(v) for v in xyz), *(_deg(v) for v in abc)])
+
+    row("base", "", "world", cdata.base2world)
+    for d in cdata.stations:
+        row(d.station.tag, d.station.name, "world", d.box2world)
+        row(d.station.tag, d.station.name, "base", d.box2base)
+    row("tool", "", "flange", cdata.tool)
+    return {f"{_cell_stem(cdata)}_frames.csv": buf.getvalue()}
+
+
+def render_cell_json(cdata, files):
+    doc = {
+        "cellplace_version": __version__,
+        "format": "json",
+        "job": str(Path(cdata.cell.file).as_posix()),
+        "cell": cdata.name,
+        "robot": cdata.cell.robot.name,
+        "generated": cdata.generated,
+        "not_verified": UNVERIFIED["all"] + [f"{fmt}: {item}" for fmt in FORMATS for item in UNVERIFIED[fmt]],
+        "base_in_world": _frame_doc(cdata.base2world),
+        "tool": _frame_doc(cdata.tool),
+        "stations": [
+            {
+                "number": d.station.number,
+                "name": d.station.name,
+                "relative_to": d.station.relative_to,
+                "configuration": d.configuration,
+                "configuration_name": d.name,
+                "n_poses": d.n,
+                "box_in_world": _frame_doc(d.box2world),
+                "box_in_base": _frame_doc(d.box2base),
+                "file": files[k],
+            }
+            for k, d in enumerate(cdata.stations)
+        ],
+    }
+    return {f"{_cell_stem(cdata)}.json": json.dumps(doc, indent=2) + "\n"}
+
+
+CELL_RENDERERS = {
+    "krl": render_cell_krl,
+    "rapid": render_cell_rapid,
+    "fanuc": render_cell_fanuc,
+    "staubli": render_cell_staubli,
+    "robodk": render_cell_robodk,
+}
+
+
+def render_cell(cdata, fmt):
+    """The files (dict name -> text) of format ``fmt`` for :class:`CellExportData`: each station's
+    files as a single job's (names ``S<k>_<station>``, its own ``BASE_DATA[k]`` / ``UFRAME[k]`` /
+    work object and declared names with ``S<k>``) and one file of the cell's frames (the robot
+    base in the world, every station's frame in the world and in the base, the tool)."""
+    if fmt not in RENDERERS:
+        raise ValueError(f"unknown export format '{fmt}'; expected one of {', '.join(FORMATS)}")
+    out, per_station = {}, []
+    for d in cdata.stations:
+        files = render(d, fmt)
+        per_station.append(sorted(files))
+        for name, text in files.items():
+            if name in out:  # only if two names cut to a controller's length meet
+                raise InputError(cdata.cell.file, "stations", f"two stations give the same file name '{name}'")
+            out[name] = text
+    frames = render_cell_json(cdata, [f[0] for f in per_station]) if fmt == "json" else CELL_RENDERERS[fmt](cdata)
+    for name, text in frames.items():
+        if name in out:
+            raise InputError(cdata.cell.file, "name", f"the cell's name gives a station's file name '{name}'")
+        out[name] = text
+    return out
+
+
+def export_cell(cell, fmt, base2world=None, station2world=None, configurations=None, generated=None):
+    """:func:`prepare_cell` then :func:`render_cell`: the files (name -> text) of one format."""
+    return render_cell(prepare_cell(cell, base2world, station2world, configurations, generated), fmt)
