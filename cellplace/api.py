@@ -482,14 +482,21 @@ def export_job(placement_or_job, format, out_dir=None):
     ``"krl"``, ``"rapid"``, ``"fanuc"``, ``"staubli"``, ``"robodk"``, ``"json"``
     (:mod:`cellplace.export`). With ``out_dir`` the files are also written there, whole
     or not at all. A placement with an infeasible pose is refused (InputError).
+    A cell (its :class:`CellPlacement` at the optimum, or a cell at its own frames) gives
+    one file set per station and one file of the cell's frames
+    (:func:`cellplace.export.export_cell`); refused unless the whole cell is feasible.
     """
     from . import export as ex
 
-    if isinstance(placement_or_job, CellPlacement) or _is_cell(placement_or_job):
-        cell = placement_or_job.source if isinstance(placement_or_job, CellPlacement) else placement_or_job
-        raise InputError(cell.file, "(export)", "export is not available for a cell job yet (one station per job file)")
-    job = placement_or_job.job if isinstance(placement_or_job, Placement) else placement_or_job
-    files = ex.export(job, format)
+    if isinstance(placement_or_job, CellPlacement):  # the cell at its optimum, the configurations chosen
+        raw = placement_or_job.raw
+        configurations = list(getattr(raw, "configurations", None) or []) or None
+        files = ex.export_cell(placement_or_job.source, format, raw.base2world, raw.station2world, configurations)
+    elif _is_cell(placement_or_job):
+        files = ex.export_cell(placement_or_job, format)
+    else:
+        job = placement_or_job.job if isinstance(placement_or_job, Placement) else placement_or_job
+        files = ex.export(job, format)
     if out_dir is not None:
         ex.write(files, out_dir)
     return files

@@ -519,10 +519,6 @@ def refuse_cell_options(cell, config=None, objective=None, search=None, export_f
                 f"--{name} is not for a cell job: the cell optimiser runs from the cell's start frames only "
                 "(no global stage)",
             )
-    if export_formats:
-        raise InputError(cell.file, "(option --export)", "--export is not for a cell job yet (one station per file)")
-    if update:
-        raise InputError(cell.file, "(option --update)", "--update is not for a cell job yet (use DIR/result.yaml)")
 
 
 def optimize_cell_file(
@@ -552,8 +548,18 @@ def optimize_cell_file(
     path = cell.file if path is None else path
     refuse_cell_options(cell, config, objective, search, export_formats, update)
     run = run_cell_optimize(cell, out_dir, solver, objective, plots, timing, stamp, want_document, progress)
+    from .results import keep_cell_outputs
+
+    kept, keep_ok = keep_cell_outputs(cell, run.out, run.after, out_dir, export_formats, update, stamp)
+    written = [*run.written, *kept["files"]]
+    if run.document is not None and (out_dir is not None or update):
+        run.document["files"] = [str(p) for p in written]
     outcome = outcome_from_cell_check(path, run.after, time.perf_counter() - t0, document=run.document)
-    outcome.written = [str(p) for p in run.written]
+    outcome.code = 0 if run.after.feasible and keep_ok else 1
+    if run.after.feasible and not keep_ok:
+        outcome.summary = "; ".join([*kept["messages"], outcome.summary])
+    outcome.written = [str(p) for p in written]
+    outcome.messages = list(kept["messages"])
     return outcome
 
 

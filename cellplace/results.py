@@ -32,9 +32,13 @@ __all__ = [
     "ABC_DIGITS_DEG",
     "XYZ_DIGITS_MM",
     "job_hash",
+    "keep_cell_outputs",
+    "moved_frames",
     "result_yaml",
     "tool_source",
     "tool_text",
+    "update_cell_file",
+    "update_cell_text",
     "update_job_file",
     "update_job_text",
 ]
@@ -197,31 +201,38 @@ def _bracket_end(line, col, open_, close):
     return None
 
 
-def update_job_text(text, file, frame, length=MM, angle=DEG):
-    """``text`` (a job file) with only its ``frame`` replaced by ``frame`` (4, 4), in its original form.
-
-    Raises :class:`InputError` (``<file>: frame: ...``) for a frame this cannot
-    rewrite in place (a multi-line scalar or flow collection) and when ruamel.yaml is
-    missing.
-    """
+def _load_rt(text, file):
     yaml = _ruamel()
     try:
-        doc = yaml.load(text)
+        return yaml.load(text)
     except Exception as err:  # noqa: BLE001 - ruamel's error types; the job loader has read the file already
         raise InputError(file, "(file)", f"cannot read for --update: {str(err).splitlines()[0]}") from None
-    if not isinstance(doc, dict) or "frame" not in doc:
-        raise InputError(file, "frame", "missing; --update writes the optimum into the job's 'frame'")
+
+
+def _apply_edits(lines, edits):
+    for line, col, end, rep in sorted(edits, key=lambda e: (e[0], e[1]), reverse=True):
+        if line >= len(lines):
+            lines.append(rep)
+        elif col == 0 and end == 0 and rep.endswith("\n"):
+            lines.insert(line, rep)
+        else:
+            lines[line] = lines[line][:col] + rep + lines[line][end:]
+    return "".join(lines)
+
+
+def _frame_edits(mapping, key, lines, frame, length, angle, file, key_path):
+    """The edits ``(line, start col, end col, replacement)`` that put ``frame`` (4, 4) into
+    ``mapping[key]`` (a ruamel mapping of the file whose ``lines`` are given) in its own form."""
     xyz, abc, (dx, da) = _rounded_frame(frame, length, angle)
     new = {"xyz": [_num(v, dx) for v in xyz], "abc": [_num(v, da) for v in abc]}
-    lines = text.splitlines(keepends=True)
-    edits = []  # (line, start col, end col, replacement)
+    edits = []
 
     def cannot(what):
-        return InputError(file, "frame", f"cannot rewrite in place ({what}); expected {FORMS}")
+        return InputError(file, key_path, f"cannot rewrite in place ({what}); expected {FORMS}")
 
-    value = doc["frame"]
+    value = mapping[key]
     if isinstance(value, str):
-        line, col = doc.lc.value("frame")
+        line, col = mapping.lc.value(key)
         end = _scalar_end(lines[line], col)
         if end is None:
             raise cannot("a string over several lines")
@@ -231,7 +242,7 @@ def update_job_text(text, file, frame, length=MM, angle=DEG):
         edits.append((line, col, end, quote + sep.join(new["xyz"] + new["abc"]) + quote))
     elif isinstance(value, dict):
         if value.fa.flow_style():
-            line, col = doc.lc.value("frame")
+            line, col = mapping.lc.value(key)
             end = _bracket_end(lines[line], col, "{", "}")
             if end is None:
                 raise cannot("a flow mapping over several lines")
@@ -239,41 +250,49 @@ def update_job_text(text, file, frame, length=MM, angle=DEG):
             body = ", ".join(f"{k}: [{', '.join(new[k])}]" for k in keys)
             edits.append((line, col, end, "{" + body + "}"))
         else:
-            for key in ("xyz", "abc"):
-                if key not in value:
-                    if all(v == "0" for v in new[key]):
+            for part in ("xyz", "abc"):
+                if part not in value:
+                    if all(v == "0" for v in new[part]):
                         continue
                     kline, kcol = value.lc.key(next(iter(value)))
                     last = max(_last_line(value, k) for k in value)
                     eol = "\r\n" if lines[last].endswith("\r\n") else "\n"
                     if not lines[last].endswith(("\n", "\r\n")):
                         lines[last] += eol
-                    edits.append((last + 1, 0, 0, " " * kcol + f"{key}: [{', '.join(new[key])}]" + eol))
+                    edits.append((last + 1, 0, 0, " " * kcol + f"{part}: [{', '.join(new[part])}]" + eol))
                     continue
-                seq = value[key]
+                seq = value[part]
                 if not isinstance(seq, list) or len(seq) != 3:
-                    raise cannot(f"'{key}' is not a list of three numbers")
+                    raise cannot(f"'{part}' is not a list of three numbers")
                 if seq.fa.flow_style():
-                    line, col = value.lc.value(key)
+                    line, col = value.lc.value(part)
                     end = _bracket_end(lines[line], col, "[", "]")
                     if end is None:
-                        raise cannot(f"'{key}' is a list over several lines")
-                    edits.append((line, col, end, f"[{', '.join(new[key])}]"))
+                        raise cannot(f"'{part}' is a list over several lines")
+                    edits.append((line, col, end, f"[{', '.join(new[part])}]"))
                 else:
                     for i in range(3):
                         line, col = seq.lc.item(i)
                         end = _scalar_end(lines[line], col)
-                        edits.append((line, col, end, new[key][i]))
+                        edits.append((line, col, end, new[part][i]))
     else:
         raise cannot("neither a mapping nor a string")
-    for line, col, end, rep in sorted(edits, key=lambda e: (e[0], e[1]), reverse=True):
-        if line >= len(lines):
-            lines.append(rep)
-        elif col == 0 and end == 0 and rep.endswith("\n"):
-            lines.insert(line, rep)
-        else:
-            lines[line] = lines[line][:col] + rep + lines[line][end:]
-    return "".join(lines)
+    return edits
+
+
+def update_job_text(text, file, frame, length=MM, angle=DEG):
+    """``text`` (a job file) with only its ``frame`` replaced by ``frame`` (4, 4), in its original form.
+
+    Raises :class:`InputError` (``<file>: frame: ...``) for a frame this cannot
+    rewrite in place (a multi-line scalar or flow collection) and when ruamel.yaml is
+    missing.
+    """
+    doc = _load_rt(text, file)
+    if not isinstance(doc, dict) or "frame" not in doc:
+        raise InputError(file, "frame", "missing; --update writes the optimum into the job's 'frame'")
+    lines = text.splitlines(keepends=True)
+    edits = _frame_edits(doc, "frame", lines, frame, length, angle, file, "frame")
+    return _apply_edits(lines, edits)
 
 
 #: the frame forms --update rewrites, for messages
@@ -322,6 +341,92 @@ def update_job_file(job, frame):
         return True, f"{path}: frame unchanged", res
     atomic_write(path, updated.encode("utf-8"))
     return True, f"updated {path}: frame", res
+
+
+# --------------------------------------------------------------------------------------
+# optimize --update CELL: the base's and every free station's frame
+
+
+def moved_frames(cell):
+    """The frames ``optimize --update`` rewrites in a cell file: ``"base"`` when the base has
+    variables, and the index (stacking order) of every station with variables of its own (a
+    station ``relative_to`` another keeps its offset; a fixed station does not move)."""
+    out = ["base"] if cell.base_variables else []
+    return out + [i for i, s in enumerate(cell.stations) if s.relative_to is None and s.job.optimize.variables]
+
+
+def update_cell_text(text, cell, base2world, station2world):
+    """``text`` (the cell's file) with only the numbers of the frames that moved replaced
+    (:func:`moved_frames`: ``base.frame`` and each free station's ``frame``, in their own
+    form, every other byte kept). A base without ``frame`` gets one line ``frame: {xyz: [...],
+    abc: [...]}`` before its first key (a block mapping; a flow mapping is refused)."""
+    from .schema import Field
+    from .units import read_units
+
+    file = cell.file
+    length, angle = read_units(Field(cell.data, str(file)))
+    doc = _load_rt(text, file)
+    lines = text.splitlines(keepends=True)
+    edits = []
+    moved = moved_frames(cell)
+    if "base" in moved:
+        base = doc["base"]
+        if "frame" in base:
+            edits += _frame_edits(base, "frame", lines, base2world, length, angle, file, "base.frame")
+        elif base.fa.flow_style() or not len(base):
+            raise InputError(
+                file, "base", "cannot add a 'frame' to this base in place; give it one (e.g. frame: {xyz: [0, 0, 0]})"
+            )
+        else:
+            line, col = base.lc.key(next(iter(base)))
+            xyz, abc, (dx, da) = _rounded_frame(base2world, length, angle)
+            eol = "\r\n" if lines[line].endswith("\r\n") else "\n"
+            body = (
+                f"frame: {{xyz: [{', '.join(_num(v, dx) for v in xyz)}], abc: [{', '.join(_num(v, da) for v in abc)}]}}"
+            )
+            edits.append((line, 0, 0, " " * col + body + eol))
+    entries = doc["stations"]
+    names = [e.get("name") for e in entries]
+    for i in moved:
+        if i == "base":
+            continue
+        k = names.index(cell.stations[i].name)
+        edits += _frame_edits(entries[k], "frame", lines, station2world[i], length, angle, file, f"stations[{k}].frame")
+    return _apply_edits(lines, edits)
+
+
+def update_cell_file(cell, base2world, station2world):
+    """Write the moved frames (:func:`moved_frames`) into the cell's file in place, if the
+    updated cell checks feasible (:func:`cellplace.cell.check_cell`, every station verified).
+
+    Returns ``(ok, message, checked)``: ``ok`` False (and the file byte for byte untouched)
+    when the updated cell, loaded back, is not feasible; ``checked`` that check. The file is
+    written atomically."""
+    from .cell import check_cell, parse_cell
+    from .fileio import atomic_write
+
+    path = Path(cell.file)
+    try:
+        raw = path.read_bytes()
+    except OSError as err:
+        raise InputError(path, "(file)", f"cannot read: {err.strerror or err}") from None
+    text = raw.decode("utf-8")
+    updated = update_cell_text(text, cell, base2world, station2world)
+    new_cell = parse_cell(updated, file=path, job_dir=path.parent)
+    checked = check_cell(new_cell)
+    if not checked.feasible:
+        bad = [new_cell.stations[i].name for i in new_cell.visit if not checked.verified[i]]
+        return (
+            False,
+            f"not updated: the cell with the new frames is not feasible ({checked.n_feasible}/{checked.n} poses "
+            f"feasible; station {', '.join(bad)} NOT feasible)",
+            checked,
+        )
+    what = ", ".join("base.frame" if i == "base" else f"station {cell.stations[i].name}" for i in moved_frames(cell))
+    if updated == text:
+        return True, f"{path}: frames unchanged", checked
+    atomic_write(path, updated.encode("utf-8"))
+    return True, f"updated {path}: {what}", checked
 
 
 # --------------------------------------------------------------------------------------
@@ -403,3 +508,39 @@ def keep_outputs(job, result, verified, out_dir, formats=(), update=False, stamp
             out["messages"].append(message)
         ok = ok and updated
     return out, ok
+
+
+def keep_cell_outputs(cell, out, after, out_dir, formats=(), update=False, stamp=None):
+    """``optimize CELL --export FORMAT... --update`` after the optimisation of a cell: ``out`` the
+    :class:`~cellplace.optimize.cell.CellResult`, ``after`` its exact check
+    (:class:`~cellplace.cell.CellCheck`). As :func:`keep_outputs`: ``({"files", "messages"}, ok)``,
+    nothing exported or updated unless the cell optimum is verified feasible."""
+    out_files = {"files": [], "messages": []}
+    if not formats and not update:
+        return out_files, True
+    if not after.feasible:
+        what = " and ".join(w for w, asked in (("export", formats), ("--update", update)) if asked)
+        out_files["messages"].append(
+            f"{what} refused: the cell optimum is not verified feasible; nothing exported or updated"
+        )
+        return out_files, False
+    ok = True
+    if formats:
+        from . import export as ex
+
+        generated = stamp or "not stamped (optimize --stamp adds the date)"
+        configurations = list(getattr(out, "configurations", None) or []) or None
+        files = {
+            fmt: ex.export_cell(cell, fmt, out.base2world, out.station2world, configurations, generated=generated)
+            for fmt in dict.fromkeys(formats)
+        }
+        for fmt, texts in files.items():
+            out_files["files"] += ex.write(texts, Path(out_dir) / fmt)
+    if update:
+        updated, message, _ = update_cell_file(cell, out.base2world, out.station2world)
+        if updated and message.startswith("updated"):
+            out_files["files"].append(Path(cell.file))
+        else:
+            out_files["messages"].append(message)
+        ok = ok and updated
+    return out_files, ok

@@ -30,14 +30,28 @@ def command(source, frame, config, fmt, out_dir):
     joint values. Each file's header says what is not verified; the conventions and their
     sources are in docs/conventions.md. Exit code 0, or 2 for bad input.
 
+    A cell (a cell's 'optimize --out' folder or its job, stations:) is exported
+    at its base and station frames, each station in its configuration, only when
+    the whole cell checks feasible (else exit 2): per station its files as a job's,
+    named S<k>_<station> (k in the visiting order, its own base/user frame k), and
+    one file of the cell's frames (the robot base in the world, every station in the
+    world and in the base, the tool). --frame and --config are refused for a cell.
+
     \b
     Examples:
       cellplace export jobs/plate-96-kr6.yaml --format krl --out out/krl
       cellplace export out/paper --format rapid --out out/paper/abb
       cellplace export jobs/plate-96-kr6.yaml --format json --frame "420 -50 100 0 0 0" --config 0
+      cellplace export out/cell --format krl --out out/cell/krl
     """
     from ... import export as ex  # the core only inside the function
 
     job = ex.load_source(source)
-    files = ex.export(job, fmt, box2world=frame, configuration=config)
+    from ...cell import Cell, refuse_options
+
+    if isinstance(job, Cell):  # a cell (stations:): each station at its own frame, in its configuration
+        refuse_options(job, frame=frame, config=config)
+        files = ex.export_cell(job, fmt)
+    else:
+        files = ex.export(job, fmt, box2world=frame, configuration=config)
     echo_written(ex.write(files, out_dir or "."))

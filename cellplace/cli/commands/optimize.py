@@ -64,8 +64,8 @@ __all__ = ["command", "print_configurations", "print_optimize_summary", "print_t
     "--update",
     "update",
     is_flag=True,
-    help="write the verified feasible optimum into JOB's 'frame' (comments and layout kept, the frame in its "
-    "own form); needs ruamel.yaml: pip install 'cellplace[update]'",
+    help="write the verified feasible optimum into JOB's 'frame' (a cell: the base's and every free station's "
+    "frame; comments and layout kept, each frame in its own form); needs ruamel.yaml: pip install 'cellplace[update]'",
 )
 @click.option(
     "--export",
@@ -132,13 +132,17 @@ def command(
     table; with --out each job writes DIR/<its path below the jobs' common folder>/.
     Each job runs as it would alone, with the same options (--export into its
     subfolder, --update its own file). A cell job (stations:) is one job; it takes no
-    --starts, --candidates, --seed, --workers, --export or --update. The exit code is
-    the worst of the jobs (2 > 1 > 0).
+    --starts, --candidates, --seed or --workers. The exit code is the worst of the
+    jobs (2 > 1 > 0).
 
     --update rewrites only the frame's numbers in JOB (a one-line diff), and only when
     the job, loaded back, checks feasible in its own configuration; else exit 1 and JOB
-    is left alone. --export writes DIR/<format>/ (other files there stay) only after a
-    verified feasible optimum; else exit 1 and nothing is exported.
+    is left alone. For a cell it rewrites the frames that moved (the base's and each
+    free station's; a station relative_to another keeps its offset), only when the
+    cell loaded back checks feasible. --export writes DIR/<format>/ (other files there
+    stay) only after a verified feasible optimum; else exit 1 and nothing is exported;
+    a cell gets one file set per station (S<k>_<station>, its own base/user frame k)
+    and one file of the cell's frames (docs/job-files.md, "Cells").
     """
     if export_formats and not out_dir:
         raise click.UsageError("--export needs --out DIR (the files go into DIR/<format>/)")
@@ -252,10 +256,18 @@ def _optimize_cell(
             cell, out_dir, solver, objective, plots, timing, stamp, want_document=as_json, progress=progress.callback
         )
     out, before, after, written = run.out, run.before, run.after, run.written
+    from ...results import keep_cell_outputs
+
+    kept, keep_ok = keep_cell_outputs(cell, out, after, out_dir, export_formats, update, stamp)
+    written = [*written, *kept["files"]]
     if report is not None:  # --junit / --annotations
         report(after)
     r = out.result
     if as_json:
+        if out_dir or update:
+            run.document["files"] = [str(p) for p in written]
+        for m in kept["messages"]:
+            click.echo(m, err=True)
         emit_json(run.document)
     else:
         click.echo(
@@ -285,7 +297,9 @@ def _optimize_cell(
             f"distance to the start: {m_to_mm(r.distance):.1f} mm (angles counted at {scale:g} mm/rad)"
         )
         echo_written(written)
-    click.get_current_context().exit(EXIT_OK if after.feasible else EXIT_INFEASIBLE)
+        for m in kept["messages"]:
+            click.secho(m, fg=None if keep_ok else "red", err=not keep_ok)
+    click.get_current_context().exit(EXIT_OK if after.feasible and keep_ok else EXIT_INFEASIBLE)
 
 
 def print_configurations(job, results, checks, best):
