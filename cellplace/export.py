@@ -764,7 +764,9 @@ def render_json(data):
         ),
         "configuration": data.configuration,
         "configuration_name": data.name,
-        "not_verified": UNVERIFIED["all"] + [f"{fmt}: {item}" for fmt in FORMATS for item in UNVERIFIED[fmt]],
+        "not_verified": UNVERIFIED["all"]
+        + [f"{fmt}: {item}" for fmt in FORMATS for item in UNVERIFIED[fmt]]
+        + ([] if data.station is None else UNVERIFIED_CELL),
         "targets_relative_to": "box",
         "box_in_world": _frame_doc(data.box2world),
         "box_in_base": _frame_doc(data.box2base),
@@ -1027,7 +1029,9 @@ def render_cell_json(cdata, files):
         "cell": cdata.name,
         "robot": cdata.cell.robot.name,
         "generated": cdata.generated,
-        "not_verified": UNVERIFIED["all"] + [f"{fmt}: {item}" for fmt in FORMATS for item in UNVERIFIED[fmt]],
+        "not_verified": UNVERIFIED["all"]
+        + [f"{fmt}: {item}" for fmt in FORMATS for item in UNVERIFIED[fmt]]
+        + UNVERIFIED_CELL,
         "base_in_world": _frame_doc(cdata.base2world),
         "tool": _frame_doc(cdata.tool),
         "stations": [

@@ -192,10 +192,10 @@ def test_infeasible_cell_in_a_batch_writes_its_files_and_says_not_found(runner, 
 
 @pytest.mark.parametrize(
     "option, value",
-    [("--starts", "2"), ("--candidates", "10"), ("--seed", "1"), ("--workers", "2"), ("--export", "json")],
+    [("--starts", "2"), ("--candidates", "10"), ("--seed", "1"), ("--workers", "2")],
 )
 def test_cell_refuses_what_it_does_not_take_in_one_line(runner, mixed, tmp_path, option, value):
-    extra = ["--out", str(tmp_path / "o")] if option == "--export" else []
+    extra = []
     alone = runner.invoke(cli, ["optimize", str(mixed / CELL3), option, value, *extra])
     many = runner.invoke(
         cli, ["optimize", str(mixed / CELL3), str(mixed / CELL2), option, value, "-j", "1", "-q", *extra]
