@@ -233,6 +233,8 @@ def _frame_edits(mapping, key, lines, frame, length, angle, file, key_path):
     value = mapping[key]
     if isinstance(value, str):
         line, col = mapping.lc.value(key)
+        if mapping.fa.flow_style() and lines[line][col : col + 1] not in ("'", '"'):
+            raise cannot("a plain string inside a flow mapping")  # its end is not the line's
         end = _scalar_end(lines[line], col)
         if end is None:
             raise cannot("a string over several lines")

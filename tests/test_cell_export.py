@@ -695,3 +695,33 @@ def test_a_batch_exports_and_updates_a_cell_as_alone(runner, tmp_path):
         a = (tmp_path / "o" / "cell-3-stations" / "json" / name).read_text()
         b = (tmp_path / "a" / "json" / name).read_text()
         assert a.replace(str(folder), "<dir>") == b.replace(str(alone), "<dir>")
+
+
+FLOW_CELL = """\
+name: flow
+robot: kuka-kr6-r700-sixx
+tool: {xyz: [0, 0, 120]}
+base: {frame: {xyz: [0, 0, 0]}, variables: [x, y]}
+stations:
+  - {name: left, box: {layout: grid, counts: [3, 3], spacing: [50, 50]}, tcp2slot: {abc: [0, 180, 0]}, frame: {xyz: [300, 450, 0]}, optimize: {variables: [x, y]}}
+  - {name: right, box: {layout: grid, counts: [3, 3], spacing: [50, 50]}, tcp2slot: {abc: [0, 180, 0]}, frame: '450 -500 0 0 0 0', optimize: {variables: [x, y]}}
+"""
+
+
+def test_update_of_flow_style_entries(runner, tmp_path):
+    path = tmp_path / "flow.yaml"
+    path.write_text(FLOW_CELL, encoding="utf-8")
+    res = runner.invoke(cli, ["optimize", str(path), "--update", "-q"])
+    assert res.exit_code == 0, res.output
+    old, new = FLOW_CELL.splitlines(), path.read_text().splitlines()
+    removed, added = _diff(old, new)
+    assert removed == added == [3, 5, 6]  # the base's line and both stations' lines
+    for i in (3, 5, 6):  # only the frame's text changed on each line
+        assert re.sub(r"frame: (\{[^}]*\}|'[^']*')", "F", old[i]) == re.sub(r"frame: (\{[^}]*\}|'[^']*')", "F", new[i])
+    assert check_cell(load_cell(path)).feasible
+    # a plain (unquoted) string inside a flow mapping has no end this can find: refused, the file left alone
+    plain = FLOW_CELL.replace("'450 -500 0 0 0 0'", "450 -500 0 0 0 0")
+    path.write_text(plain, encoding="utf-8")
+    res = runner.invoke(cli, ["optimize", str(path), "--update", "-q"])
+    assert res.exit_code == 2 and "stations[1].frame: cannot rewrite in place" in res.stderr
+    assert path.read_text() == plain
