@@ -107,11 +107,15 @@ def _kv(text):
 
 
 def parse_krl(files, tag):
+    return parse_krl_at(files, tag, BASE)
+
+
+def parse_krl_at(files, tag, base2world):
     (text,) = files.values()
     fr = {m[1]: _kv(m[2]) for m in re.finditer(r"FRAME (\w+)=\{([^}]*)\}", text)}
     kframe = lambda d: zyx_frame(*(float(d[k]) for k in "XYZABC"))  # noqa: E731
     box, tool = kframe(fr[f"CP_{tag}_BOX_ROBOT"]), kframe(fr[f"CP_{tag}_TOOL"])
-    assert_same_frame(BASE @ box, kframe(fr[f"CP_{tag}_BOX_WORLD"]))
+    assert_same_frame(base2world @ box, kframe(fr[f"CP_{tag}_BOX_WORLD"]))
     pos = {int(m[1]): _kv(m[2]) for m in re.finditer(rf"E6POS X{tag}_P(\d+)=\{{([^}}]*)\}}", text)}
     axs = {int(m[1]): _kv(m[2]) for m in re.finditer(rf"E6AXIS X{tag}_J(\d+)=\{{([^}}]*)\}}", text)}
     assert sorted(pos) == sorted(axs) == list(range(1, len(pos) + 1))
@@ -366,6 +370,7 @@ def test_round_trip_every_station_through_the_moved_base(cell, fmt):
         # the exported joints reach it (forward transform) and the stated branch gives them back
         q = np.array(qs)
         assert_same_frame(kin.fk_tcp(cell.robot, q, tool), tcp_base)
+        assert_same_frame(base @ kin.fk_tcp(cell.robot, q, tool), WORLD[name] @ st.job.slot2box)
         assert set(cfgs) == {CONFIG[name]}
         back = kin.ik(cell.robot, tcp_base, tool)
         assert angle_diff(back.q[:, CONFIG[name]], q).max() < 1e-6
@@ -471,6 +476,16 @@ def test_optimize_export_of_a_cell_and_export_of_its_result_agree(runner, tmp_pa
         s = result.stations[result.index(st["name"])]
         assert_same_frame(zyx_frame(*st["box_in_world"]["xyz"], *st["box_in_world"]["abc"]), s.job.box2world)
     assert_same_frame(zyx_frame(*doc["base_in_world"]["xyz"], *doc["base_in_world"]["abc"]), result.base2world)
+    # the optimum's KRL files: every station's joints reach its poses through the moved base
+    assert not np.allclose(result.base2world, np.eye(4))
+    for k, i in enumerate(result.visit):
+        st = result.stations[i]
+        mine = {n: (out / "krl" / n).read_text() for n in [f"cp_s{k + 1}_{st.name}.dat"]}
+        box, tool, targets, qs, cfgs = parse_krl_at(mine, f"S{k + 1}", result.base2world)
+        world = result.base2world @ box
+        assert_same_frame(world, st.job.box2world)
+        assert_same_frame(result.base2world @ kin.fk_tcp(result.robot, np.array(qs), tool), world @ st.job.slot2box)
+        assert set(cfgs) == {st.job.configuration}
 
 
 FAR_CELL = """\
