@@ -809,8 +809,9 @@ def load_source(spec):
     """The job of ``RESULT|JOB``: an ``optimize --out`` folder (its ``result.yaml``, a complete job
     whose frame is the optimum) or a job YAML file; a cell job (``stations:``) gives its
     :class:`~cellplace.cell.Cell` (export it with :func:`export_cell`)."""
-    from .cell import maybe_load_cell
-    from .job import load_job
+    from .cell import cell_from_data, is_cell_data
+    from .job import job_from_data
+    from .schema import load_yaml
 
     path = Path(spec)
     if path.is_dir():
@@ -818,8 +819,8 @@ def load_source(spec):
         if not result.is_file():
             raise InputError(path, "(folder)", "expected an 'optimize --out' folder holding result.yaml, or a job YAML")
         path = result
-    cell = maybe_load_cell(path)
-    return cell if cell is not None else load_job(path)
+    data = load_yaml(path)  # read once: a cell or a job
+    return cell_from_data(data, file=path) if is_cell_data(data) else job_from_data(data, file=path)
 
 
 def export(job, fmt, box2world=None, configuration=None, generated=None):

@@ -45,10 +45,9 @@ def command(source, frame, config, fmt, out_dir):
       cellplace export out/cell --format krl --out out/cell/krl
     """
     from ... import export as ex  # the core only inside the function
-
-    job = ex.load_source(source)
     from ...cell import Cell, refuse_options
 
+    job = ex.load_source(source)
     if isinstance(job, Cell):  # a cell (stations:): each station at its own frame, in its configuration
         refuse_options(job, frame=frame, config=config)
         files = ex.export_cell(job, fmt)
