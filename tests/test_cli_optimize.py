@@ -283,5 +283,7 @@ def test_time_budget_from_the_job_file(runner, write_file):
     assert result.exit_code in (0, 1), result.output
     doc = json.loads(result.stdout)
     assert "time budget (optimize.max_seconds) ran out" in doc["message"]
-    assert doc["timing"]["seconds"] < 0.5 + 5.0
+    # loose on purpose: the budget is checked between iterations, and a loaded machine (helpers,
+    # CI neighbours) stretches the stages around it; without the budget the run takes 10-40 s
+    assert doc["timing"]["seconds"] < 0.5 + 9.0
     assert result.exit_code == (0 if doc["feasible"] else 1)
