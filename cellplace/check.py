@@ -323,16 +323,18 @@ def _cell(job, box2world, theta, targets):
 def _tool_angles(job, targets, s):
     """``(N,)`` rad: the angles of an off-axis ``tool_axis`` (the TCP off the flange axis:
     :meth:`cellplace.optimize.toolaxis.ToolAngleFreedom.best_angles`, the largest worst joint
-    margin per pose beyond ``optimize.min_margin``, as the optimiser's result), or None (no
-    key, or the closed form of :func:`_tool_axis`)."""
+    margin per pose beyond ``optimize.min_margin``, as the optimiser's result; with
+    ``optimize.continuity`` angles of one motion where the per-pose ones break it and such are
+    found), or None (no key, or the closed form of :func:`_tool_axis`)."""
     if not any(p is not None for p in getattr(job, "op_tool_axis", ())):
         return None
-    from .optimize.toolaxis import ToolAngleFreedom, ToolAxis
+    from .optimize.toolaxis import Motion, ToolAngleFreedom, ToolAxis
 
     axis = ToolAxis.for_job(job)
     if not isinstance(axis, ToolAngleFreedom):
         return None
-    return axis.best_angles(job.robot, s, targets, job.tool, job.optimize.min_margin)
+    motion = Motion(job.index, job.operation) if getattr(job.optimize, "continuity", True) else None
+    return axis.best_angles(job.robot, s, targets, job.tool, job.optimize.min_margin, motion)
 
 
 def _turned(targets, psi):

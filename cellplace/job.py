@@ -118,8 +118,7 @@ class OptimizeSpec:
     flip between neighbouring poses): a constraint of the optimiser and, in ``check``,
     a break makes the result infeasible. Default True; a job may say ``false`` (per-pose
     feasibility only: faster, docs/search-and-continuity.md). ``continuity_given``: whether the
-    file said it (a job with an off-axis ``tool_axis`` defaults to False: see
-    :func:`_check_tool_axis`).
+    file said it.
     """
 
     variables: tuple = VARIABLES
@@ -412,7 +411,6 @@ def _read_tool_axis(f, angle=DEG):
 
 #: what the per-pose tool angles (an off-axis tool_axis) do not work with yet: (test, key, what)
 _OFF_AXIS_REFUSED = (
-    (lambda o: o.continuity and o.continuity_given, "continuity", "continuity: true"),
     (lambda o: o.tolerance is not None, "tolerance", "a placement tolerance"),
     (lambda o: o.reach_margin > 0, "reach_margin", "reach_margin"),
     (lambda o: o.min_elbow > 0, "min_elbow", "min_elbow"),
@@ -652,11 +650,6 @@ def job_from_data(data, file="<job>", job_dir=None):
     for i, axis in enumerate(op_tool_axis):
         if axis is not None:
             _check_tool_axis(top["operations"].list()[i]["tool_axis"], robot, tool, optimize, top)
-    if optimize.continuity and not optimize.continuity_given and any(a is not None for a in op_tool_axis):
-        from .optimize.toolaxis import closed_form
-
-        if not closed_form(robot, tool):  # per-pose tool angles: continuity is not optimised with them yet
-            optimize = dataclasses.replace(optimize, continuity=False)
     half = 0.5 * (robot.upper - robot.lower)
     if optimize.min_margin >= half.min():
         unit = "deg" if angle == DEG else "rad"

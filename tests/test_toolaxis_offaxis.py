@@ -177,7 +177,10 @@ def test_jacobians_stay_sparse_for_1000_poses(make_job):
     job = make_job("free", ops=None)
     problem = problem_from_job(job)
     big = dataclasses.replace(
-        problem, slot2box=np.tile(problem.slot2box, (84, 1, 1))[:1000], tool_angles=ToolAngleFreedom.of(["free"] * 1000)
+        problem,
+        slot2box=np.tile(problem.slot2box, (84, 1, 1))[:1000],
+        tool_angles=ToolAngleFreedom.of(["free"] * 1000),
+        motion=None,  # the limit rows only (the 12 poses' motion pairs do not fit 1000 poses)
     )
     assert big.n_vars == 1003
     x = big.start()
@@ -282,13 +285,18 @@ def test_the_other_objectives_run_with_the_block(make_job, objective):
     r = optimize(problem_from_job(job), objective=objective, maxiter=60)
     assert r.feasible
     assert verify(job, check(job, r.frame))
-    if objective == "margin":  # away from the boundary: the held tolerance (angles fixed) is positive
-        assert r.tolerance.held > 0
+    if objective == "margin":
+        # one motion (the default): q4 sits on its +-180 stop at every pose (the tool points
+        # down), so the smallest frame error splits it across the stop: the held tolerance is 0
+        assert r.tolerance.held == 0.0 and r.tolerance.failure["what"] == "motion"
+        # per pose (continuity: false), away from the boundary the held tolerance (angles fixed) is positive
+        loose = make_job("free", x=1000, extra="  continuity: false", name="loose.yaml")
+        r = optimize(problem_from_job(loose), objective=objective, maxiter=60)
+        assert r.feasible and r.tolerance.held > 0
 
 
 def test_keys_that_do_not_combine_are_refused(make_job):
     for extra, key in [
-        ("  continuity: true", "continuity"),
         ("  tolerance: {xyz: [1, 1, 1], abc: [0.1, 0.1, 0.1]}", "tolerance"),
         ("  reach_margin: 10", "reach_margin"),
         ("  min_wrist: 5", "min_wrist"),

@@ -136,8 +136,12 @@ def continuity_rows(problem, res, derivatives=True):
     still = spread < CHART_EPS
     g = np.where(still, 0.5 * H, (H * H - e * e) / (2 * H))
     gs.append(g.ravel())
+    diag = getattr(res, "diag", None) if derivatives else None  # per-pose tool angles (Problem.jacobian)
     if derivatives:
         Js.append((np.where(still, 0.0, -(e / H))[None] * dq[:, :, joints]).reshape(dq.shape[0], -1).T)
+        if diag is not None:  # each chart row moves with its own pose's angle
+            da = np.where(still, 0.0, -(e / H)) * diag.dq[:, joints]
+            Js[-1] = problem.jacobian(Js[-1], np.repeat(np.arange(q.shape[0]), len(joints)), da.ravel())
 
     # travel rows: close pairs
     a, b = pairs.close[:, 0], pairs.close[:, 1]
@@ -146,6 +150,16 @@ def continuity_rows(problem, res, derivatives=True):
     if derivatives:
         dd = dq[:, b][:, :, joints] - dq[:, a][:, :, joints]
         Js.append((-(delta / TRAVEL)[None] * dd).reshape(dq.shape[0], -1).T)
+        if diag is not None:  # a pair's row moves with both poses' angles
+            w = -(delta / TRAVEL)
+            nj = len(joints)
+            Js[-1] = problem.jacobian(
+                Js[-1],
+                np.repeat(b, nj),
+                (w * diag.dq[b][:, joints]).ravel(),
+                np.repeat(a, nj),
+                (-w * diag.dq[a][:, joints]).ravel(),
+            )
 
     # wrist rows: close pairs
     theta = r.theta_from_q(q)
@@ -159,9 +173,19 @@ def continuity_rows(problem, res, derivatives=True):
         du = np.stack([c5 * c4 * d5 - s5 * s4 * d4, c5 * s4 * d5 + s5 * c4 * d4], -1)  # (k, N, 2)
         ddot = np.einsum("kei,ei->ke", du[:, a], u[b]) + np.einsum("ei,kei->ke", u[a], du[:, b])
         Js.append((ddot / WRIST_SCALE).T)
+        if diag is not None:  # the bend vector of each pose of the pair moves with its own angle
+            e4, e5 = diag.dq @ _theta_map(r)[:, 3], diag.dq @ _theta_map(r)[:, 4]
+            da = np.stack([c5 * c4 * e5 - s5 * s4 * e4, c5 * s4 * e5 + s5 * c4 * e4], -1)  # (N, 2)
+            per_a = np.einsum("ei,ei->e", da[a], u[b]) / WRIST_SCALE
+            per_b = np.einsum("ei,ei->e", u[a], da[b]) / WRIST_SCALE
+            Js[-1] = problem.jacobian(Js[-1], a, per_a, b, per_b)
     g = np.concatenate(gs)
     if not derivatives:
         return g, None
+    if diag is not None:
+        from scipy import sparse
+
+        return g, sparse.vstack(Js, format="csr")
     return g, np.concatenate(Js, axis=0)
 
 

@@ -139,19 +139,29 @@ class Problem:
 
         return self.slot2box @ rz(psi) @ tf.invert(self.tool)
 
-    def jacobian(self, J, pose, per_pose=None):
+    def jacobian(self, J, pose, per_pose=None, pose_b=None, per_pose_b=None):
         """The Jacobian of constraint rows: ``J`` ``(M, frame_size)`` the frame variables' part;
         with a per-pose block, ``pose`` ``(M,)`` the pose each row depends on and ``per_pose``
         ``(M,)`` the row's derivative w.r.t. that pose's angle: a sparse ``(M, k)`` (CSR), one
-        entry per row in the angle columns. Without one, ``J`` itself."""
+        entry per row in the angle columns (two for rows of a pose pair: ``pose_b`` ``(M,)``
+        the second pose, ``per_pose_b`` the derivative w.r.t. its angle; the continuity
+        rows). Without one, ``J`` itself."""
         A = self.layout.angles
         if A is None:
             return J
         from scipy import sparse
 
-        col = A.column[np.asarray(pose, dtype=int)]
-        keep = np.flatnonzero(col >= 0)
-        Ja = sparse.csr_matrix((np.asarray(per_pose, dtype=float)[keep], (keep, col[keep])), shape=(J.shape[0], A.size))
+        rows, cols, vals = [], [], []
+        for p, d in ((pose, per_pose), (pose_b, per_pose_b)):
+            if p is None:
+                continue
+            col = A.column[np.asarray(p, dtype=int)]
+            keep = np.flatnonzero(col >= 0)
+            rows.append(keep)
+            cols.append(col[keep])
+            vals.append(np.asarray(d, dtype=float)[keep])
+        rows, cols, vals = np.concatenate(rows), np.concatenate(cols), np.concatenate(vals)
+        Ja = sparse.csr_matrix((vals, (rows, cols)), shape=(J.shape[0], A.size))
         return sparse.hstack([sparse.csr_matrix(J), Ja], format="csr")
 
     def gradient(self, g, per_pose=None):
@@ -165,13 +175,18 @@ class Problem:
     def settle_angles(self, x):
         """``x`` with the per-pose angles replaced by the reported ones at its box frame
         (:meth:`~cellplace.optimize.toolaxis.ToolAngleFreedom.best_angles`: the largest
-        worst joint margin per pose), so that ``check`` at the frame reports the same."""
+        worst joint margin per pose; with ``motion``, angles of one motion where the per-pose
+        ones break it, :meth:`~cellplace.optimize.toolaxis.ToolAngleFreedom.motion_angles`),
+        so that ``check`` at the frame reports the same."""
         x = np.array(x, dtype=float)
         A = self.layout.angles
         if A is None:
             return x
+        from .toolaxis import Motion
+
         tcp2base = self.world2base @ self.box2world(x) @ self.slot2box
-        psi = self.tool_angles.best_angles(self.robot, self.configuration, tcp2base, self.tool, self.min_margin)
+        motion = None if self.motion is None else Motion(self.motion.index, self.motion.operation)
+        psi = self.tool_angles.best_angles(self.robot, self.configuration, tcp2base, self.tool, self.min_margin, motion)
         x[self.layout.angle_slice] = psi[A.poses]
         return x
 

@@ -35,6 +35,7 @@ import numpy as np
 __all__ = [
     "AXIS_TOL_POS",
     "AXIS_TOL_ROT",
+    "Motion",
     "ToolAngleFreedom",
     "ToolAxis",
     "closed_form",
@@ -217,6 +218,12 @@ SEARCH_BLOCK = 20_000
 TIE = 1e-9
 #: the score of a pose out of reach: below every margin (rad), minus how far out it is (m)
 OUT_SCORE = -100.0
+#: common angles :meth:`ToolAngleFreedom.motion_angles` climbs from (one motion asked for)
+MOTION_STARTS = 8
+#: common angles (local maxima) :meth:`ToolAngleFreedom.motion_angles` tries after the climbed ones
+COMMON_BEST = 4
+#: at most this many joints get sided candidates (:meth:`ToolAngleFreedom._sided`: 2^k of them)
+SIDED_JOINTS = 2
 
 
 @dataclass(frozen=True, eq=False)
@@ -265,7 +272,7 @@ class ToolAngleFreedom:
         z = tcp2base[:, :3, 2]
         return np.cross(z, wcp - tcp2base[:, :3, 3]), z
 
-    def best_angles(self, robot, configuration, tcp2base, tool, min_margin=0.0):
+    def best_angles(self, robot, configuration, tcp2base, tool, min_margin=0.0, motion=None):
         """Per pose ``(N,)`` rad the angle in its interval with the largest worst margin (the
         six joints' distances to their limits, rad, and the wrist centre's distance from the
         stretched or folded arm per unit of reach; exact transform in ``configuration``); ties (within :data:`TIE`) go
@@ -274,7 +281,11 @@ class ToolAngleFreedom:
         workspace. 0 for poses without the freedom. The joints' distances count beyond
         ``min_margin`` (rad, the job's ``optimize.min_margin``), so that an angle the exact
         check accepts is preferred to one with a wider reach margin that it refuses.
-        ``tcp2base`` ``(N, 4, 4)`` the nominal targets, ``tool`` ``tcp2flange``."""
+        ``tcp2base`` ``(N, 4, 4)`` the nominal targets, ``tool`` ``tcp2flange``.
+
+        ``motion`` (a :class:`Motion`, the job asks for one motion): if the per-pose angles
+        break the motion, :meth:`motion_angles` looks for angles of one motion with every
+        pose feasible; found, they are returned instead (else the per-pose angles)."""
         psi = np.zeros(self.n_poses)
         idx = np.flatnonzero(self.enabled)
         if idx.size == 0:
@@ -282,29 +293,177 @@ class ToolAngleFreedom:
         T = np.asarray(tcp2base, dtype=float)[idx]
         lo, hi, free = self.lo[idx], self.hi[idx], self.free[idx]
         centre = np.clip(0.0, lo, hi)
+        cand = self._grid(idx)
+        margins = self._margins(robot, configuration, T, tool, cand, min_margin)
+        best = _pick(margins, cand, centre)
+        best = self._refine(robot, configuration, T, tool, best, centre, idx, min_margin)
+        psi[idx] = np.where(free, wrap_pi(best), best)
+        if motion is not None:
+            other = self.motion_angles(robot, configuration, tcp2base, tool, min_margin, motion, psi, (cand, margins))
+            if other is not None:
+                return other
+        return psi
+
+    def _grid(self, idx):
+        """The coarse grid ``(n, GRID)`` of the poses ``idx``: 2 deg apart for ``free`` (no
+        endpoint), ``GRID`` samples from ``lo`` to ``hi`` for an interval."""
+        lo, hi, free = self.lo[idx], self.hi[idx], self.free[idx]
         u = np.where(
             free[:, None], np.linspace(0.0, 1.0, GRID, endpoint=False)[None], np.linspace(0.0, 1.0, GRID)[None]
         )
-        cand = lo[:, None] + u * (hi - lo)[:, None]
-        best = self._best(robot, configuration, T, tool, cand, centre, min_margin)
+        return lo[:, None] + u * (hi - lo)[:, None]
+
+    def _refine(self, robot, configuration, T, tool, best, centre, idx, min_margin, chart=None):
+        """:data:`ROUNDS` rounds of :data:`REFINE` samples over +-one spacing around ``best``
+        ``(n,)`` (the spacing divided by 8 each round); ``T``, ``best``, ``centre`` may hold
+        several copies of the poses ``idx`` (``(R * n, ...)``, ``idx`` tiled); ``chart`` the
+        joints' centre of :meth:`_margins`."""
+        lo, hi, free = self.lo[idx], self.hi[idx], self.free[idx]
         step = np.where(free, 2 * np.pi / GRID, (hi - lo) / (GRID - 1))
         offsets = np.linspace(-1.0, 1.0, REFINE)
         for _ in range(ROUNDS):
             cand = best[:, None] + offsets[None] * step[:, None]
             cand = np.where(free[:, None], cand, np.clip(cand, lo[:, None], hi[:, None]))
-            best = self._best(robot, configuration, T, tool, cand, centre, min_margin)
+            best = _pick(self._margins(robot, configuration, T, tool, cand, min_margin, chart), cand, centre)
             step = step / 8
-        psi[idx] = np.where(free, wrap_pi(best), best)
-        return psi
+        return best
+
+    def motion_angles(self, robot, configuration, tcp2base, tool, min_margin, motion, psi=None, grid=None):
+        """Angles ``(N,)`` rad of one motion with every pose feasible, or None if none is found
+        (the rule of :meth:`best_angles` with ``motion``; a function of the targets only, so
+        ``check`` and ``optimize`` report the same).
+
+        The candidates, in order: the per-pose angles ``psi`` (default :meth:`best_angles`
+        without ``motion``); then, from each of :data:`MOTION_STARTS` common angles (spread
+        evenly over every pose's interval, as a fraction of it), every pose climbs its leximin
+        margin on the coarse grid to the nearest local best (ties stop the climb) and refines
+        it as :meth:`best_angles` does. Neighbouring poses climbing from one angle end in the
+        same basin, so their joints stay close. The first candidate that is one motion
+        (:func:`cellplace.continuity.continuity`, as ``check``) with every pose reachable and
+        within the limits by ``min_margin`` wins; ties between the climbed ones go to the
+        larger smallest worst margin over the poses, then to the earlier start."""
+        idx = np.flatnonzero(self.enabled)
+        if psi is None:
+            psi = self.best_angles(robot, configuration, tcp2base, tool, min_margin)
+        if idx.size == 0 or motion.ok(robot, *self._joints(robot, configuration, tcp2base, tool, psi), min_margin):
+            return psi
+        T = np.asarray(tcp2base, dtype=float)[idx]
+        free = self.free[idx]
+        cand, margins = grid if grid is not None else (None, None)
+        if cand is None:
+            cand = self._grid(idx)
+            margins = self._margins(robot, configuration, T, tool, cand, min_margin)
+        n, g = cand.shape
+        u = (np.arange(MOTION_STARTS) + 0.5) / MOTION_STARTS  # fractions of every pose's interval
+        start = np.rint(u[:, None] * np.where(free, g, g - 1)[None]).astype(int) % g  # (R, n) grid indices
+        at = _climb(margins, start, free)  # (R, n)
+        r = MOTION_STARTS
+        best = cand[np.arange(n)[None], at].ravel()
+        Ti = np.tile(T, (r, 1, 1))
+        tiled = np.tile(idx, r)
+        best = self._refine(robot, configuration, Ti, tool, best, best.copy(), tiled, min_margin)
+        best = np.where(np.tile(free, r), wrap_pi(best), best).reshape(r, n)
+        common = self._common(robot, configuration, T, tool, idx, min_margin)
+        sided = self._sided(robot, configuration, tcp2base, T, tool, idx, psi, min_margin, motion)
+        found = []
+        for k, angles in enumerate([*sided, *best, *common]):  # a few candidates, each vectorised over the poses
+            out = np.zeros(self.n_poses)
+            out[idx] = angles
+            q, status = self._joints(robot, configuration, tcp2base, tool, out)
+            if motion.ok(robot, q, status, min_margin):
+                worst = np.min(np.minimum(q - robot.lower, robot.upper - q))
+                found.append((-worst, k, out))
+        if not found:
+            return None
+        return min(found, key=lambda f: (f[0], f[1]))[2]
+
+    def _sided(self, robot, configuration, tcp2base, T, tool, idx, psi, min_margin, motion):
+        """Candidates ``(n,)`` for a motion whose per-pose angles ``psi`` put a joint on both
+        sides of a stop (a wrap of a joint whose range is at most one turn: its values near
+        both limits): the per-pose rule of :meth:`best_angles` with the joint's values charted
+        around ``mid +- pi/2`` instead of the middle (:meth:`_margins` ``centre``), which
+        counts a value on the other side of the stop as beyond the limit. Every combination
+        of sides of up to :data:`SIDED_JOINTS` such joints (the ones that wrap, lowest first)."""
+        from .. import continuity as ct
+
+        q, _ = self._joints(robot, configuration, tcp2base, tool, psi)
+        wrist = np.abs(np.sin(robot.theta_from_q(q)[:, 4]))
+        events = ct.continuity(q, robot.lower, robot.upper, motion.index, motion.operation, None, wrist).events
+        narrow = robot.upper - robot.lower <= 2 * np.pi + 1e-9
+        joints = sorted({j for e in events if e.kind == "wrap" for j in e.joints if narrow[j]})[:SIDED_JOINTS]
+        if not joints:
+            return []
+        mid = 0.5 * (robot.lower + robot.upper)
+        lo, hi = self.lo[idx], self.hi[idx]
+        zero = np.clip(0.0, lo, hi)
+        cand = self._grid(idx)
+        out = []
+        for signs in np.array(np.meshgrid(*[[1.0, -1.0]] * len(joints), indexing="ij")).reshape(len(joints), -1).T:
+            centre = mid.copy()
+            centre[joints] += signs * np.pi / 2
+            best = _pick(self._margins(robot, configuration, T, tool, cand, min_margin, centre), cand, zero)
+            best = self._refine(robot, configuration, T, tool, best, zero, idx, min_margin, centre)
+            out.append(np.where(self.free[idx], wrap_pi(best), best))
+        return out
+
+    def _common(self, robot, configuration, T, tool, idx, min_margin):
+        """Up to :data:`COMMON_BEST` candidates ``(n,)`` that turn every pose ``idx`` by one
+        common angle (the same grasp in the box frame for every pose, inside every pose's
+        interval): the best local maxima, on a grid of :data:`GRID` common angles, of the
+        poses' smallest worst margin (leximin over the poses' sorted worst margins is not
+        needed: the smallest decides feasibility), each refined as :meth:`_refine` does."""
+        lo, hi = float(self.lo[idx].max()), float(self.hi[idx].min())
+        if lo > hi:
+            return []
+        full = bool(self.free[idx].all()) or hi - lo >= 2 * np.pi - 1e-12
+        grid = lo + (hi - lo) * np.linspace(0.0, 1.0, GRID, endpoint=not full)
+        n = idx.size
+
+        def score(c):  # c (G,) common angles -> (G,) the smallest worst margin over the poses
+            m = self._margins(robot, configuration, T, tool, np.broadcast_to(c, (n, c.size)), min_margin)
+            return m[..., 0].min(axis=0)
+
+        f = score(grid)
+        left, right = np.roll(f, 1), np.roll(f, -1)
+        if not full:
+            left[0], right[-1] = -np.inf, -np.inf
+        peaks = np.flatnonzero((f >= left) & (f >= right))
+        peaks = peaks[np.argsort(-f[peaks], kind="stable")][:COMMON_BEST]
+        step = (hi - lo) / (GRID if full else GRID - 1)
+        offsets = np.linspace(-1.0, 1.0, REFINE)
+        out = []
+        for c in grid[peaks]:  # a few peaks, each a 1-D search vectorised over the poses
+            for _ in range(ROUNDS):
+                cand = c + offsets * step
+                cand = cand if full else np.clip(cand, lo, hi)
+                c = float(cand[np.argmax(score(cand))])  # ties to the first (the lowest angle)
+                step = step / 8
+            step = (hi - lo) / (GRID if full else GRID - 1)
+            out.append(np.full(n, wrap_pi(c) if full else c))
+        return out
 
     @staticmethod
-    def _best(robot, configuration, T, tool, cand, centre, min_margin=0.0):
-        """The candidate ``(n,)`` of ``cand`` ``(n, G)`` best per pose: the largest worst
-        margin of seven, the six joints' distances to their limits (rad) and the wrist
-        centre's distance from the stretched or folded arm divided by the robot's reach (the
-        reach margin, as the optimiser's reach rows measure it); among those within :data:`TIE`
-        of it, the largest second-worst, and so on (leximin); then the angle nearest
-        ``centre``. Out of reach: below every margin, nearer the workspace better."""
+    def _joints(robot, configuration, tcp2base, tool, psi):
+        """The exact joints ``(N, 6)`` and status ``(N,)`` at the targets turned by ``psi``."""
+        from .. import transforms as tf
+        from ..virtual import solve_branch
+
+        F = np.asarray(tcp2base, dtype=float) @ rz(psi) @ tf.invert(tool)
+        res = solve_branch(robot, F, configuration)
+        return res.q, res.status
+
+    @staticmethod
+    def _margins(robot, configuration, T, tool, cand, min_margin=0.0, centre=None):
+        """The sorted margins ``(n, G, 7)`` of the candidates ``cand`` ``(n, G)`` of every pose
+        (:func:`_pick` chooses among them): the six joints' distances to their limits (rad)
+        beyond ``min_margin`` and the wrist centre's distance from the stretched or folded arm
+        divided by the robot's reach (the reach margin, as the optimiser's reach rows measure
+        it), ascending. Out of reach: below every margin, nearer the workspace better.
+
+        ``centre`` ``(6,)`` rad (optional): each joint's value taken as its 2*pi-equivalent
+        within half a turn of it before its distances to the limits are measured (a value on
+        the far side of the turn opposite ``centre`` counts as beyond a limit): moved off the
+        middle of the range, this keeps every pose on one side of a stop (:meth:`motion_angles`)."""
         from .. import kinematics as kin
         from .. import transforms as tf
         from ..virtual import solve_branch
@@ -325,15 +484,76 @@ class ToolAngleFreedom:
             # (linear in the WCP's motion, as the optimiser's reach rows)
             r = np.sqrt(np.maximum(base + 2 * geo.a2 * geo.L3 * res.cos_elbow, 0.0))
             room = np.minimum(r_str - r, r - r_fold) / reach
-            joints = np.minimum(res.q - robot.lower, robot.upper - res.q) - min_margin
+            q = res.q if centre is None else centre + wrap_pi(res.q - centre)
+            joints = np.minimum(q - robot.lower, robot.upper - q) - min_margin
             m = np.concatenate([joints, room[:, None]], axis=-1)
             m = np.sort(m, axis=-1)
             out = (res.status == kin.OUT_OF_REACH)[:, None]
             m = np.where(out, OUT_SCORE - (np.abs(res.v) + res.lateral)[:, None], m)
             margins[i : i + per] = m.reshape(c.shape + (7,))
-        alive = np.ones((n, g), dtype=bool)
-        for j in range(7):
-            key = np.where(alive, margins[..., j], -np.inf)
-            alive &= key >= key.max(axis=1, keepdims=True) - TIE
-        key = np.where(alive, -np.abs(wrap_pi(cand - centre[:, None])), -np.inf)
-        return cand[np.arange(n), np.argmax(key, axis=1)]
+        return margins
+
+
+@dataclass(frozen=True, eq=False)
+class Motion:
+    """What one motion means for :meth:`ToolAngleFreedom.motion_angles`: the poses' grid
+    ``index`` ``(N, 2)`` and ``operation`` ``(N,)`` (visiting order and close pairs, as
+    :func:`cellplace.continuity.continuity` takes them)."""
+
+    index: np.ndarray
+    operation: np.ndarray
+
+    def ok(self, robot, q, status, min_margin=0.0):
+        """Every pose reachable and within the limits by ``min_margin`` (to 1e-9 rad), and
+        ``q`` ``(N, 6)`` one motion (the exact check of ``check`` and the optimiser)."""
+        from .. import continuity as ct
+        from .. import kinematics as kin
+
+        if np.any(status == kin.OUT_OF_REACH) or not np.all(robot.within_limits(q)):
+            return False
+        if np.any(np.minimum(q - robot.lower, robot.upper - q) < min_margin - 1e-9):
+            return False
+        wrist = np.abs(np.sin(robot.theta_from_q(q)[:, 4]))
+        return ct.continuity(q, robot.lower, robot.upper, self.index, self.operation, None, wrist).continuous
+
+
+def _better(a, b):
+    """``a`` leximin-better than ``b`` (sorted margins ``(..., 7)``): at the first of the
+    seven that differs by more than :data:`TIE`, ``a``'s is larger."""
+    d = a - b
+    sig = np.abs(d) > TIE
+    first = np.argmax(sig, axis=-1)
+    return sig.any(axis=-1) & (np.take_along_axis(d, first[..., None], axis=-1)[..., 0] > 0)
+
+
+def _climb(margins, start, free):
+    """Grid indices ``(R, n)``: from ``start`` ``(R, n)`` every pose steps to its better grid
+    neighbour (leximin, ``margins`` ``(n, G, 7)``) while that is strictly better; ``free``
+    poses' grids wrap around. At most ``G`` steps, vectorised over starts and poses."""
+    n, g, _ = margins.shape
+    at = start.copy()
+    rows = np.arange(n)[None]
+    for _ in range(g):
+        left = np.where(free[None], (at - 1) % g, np.maximum(at - 1, 0))
+        right = np.where(free[None], (at + 1) % g, np.minimum(at + 1, g - 1))
+        ml, mr, mc = margins[rows, left], margins[rows, right], margins[rows, at]
+        step = np.where(_better(mr, ml), right, left)
+        ms = np.where(_better(mr, ml)[..., None], mr, ml)
+        move = _better(ms, mc)
+        if not move.any():
+            break
+        at = np.where(move, step, at)
+    return at
+
+
+def _pick(margins, cand, centre):
+    """The candidate ``(n,)`` of ``cand`` ``(n, G)`` best per pose by its sorted ``margins``
+    ``(n, G, 7)``: the largest worst margin; among those within :data:`TIE` of it, the
+    largest second-worst, and so on (leximin); then the angle nearest ``centre``."""
+    n = cand.shape[0]
+    alive = np.ones(cand.shape, dtype=bool)
+    for j in range(7):
+        key = np.where(alive, margins[..., j], -np.inf)
+        alive &= key >= key.max(axis=1, keepdims=True) - TIE
+    key = np.where(alive, -np.abs(wrap_pi(cand - centre[:, None])), -np.inf)
+    return cand[np.arange(n), np.argmax(key, axis=1)]
