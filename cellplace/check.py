@@ -260,7 +260,7 @@ def check(job, box2world=None, configuration=None):
 
     wrist, _, bend, yoshikawa, inv_cond = _pose_measures(robot, q, theta, job.tool)
     shoulder = target_shoulder_distance(robot, turned, job.tool)
-    cell, cell_ok = _cell(job, box2world, theta, targets)
+    cell, cell_ok = _cell(job, box2world, theta, turned)  # the wrist centres of the turned targets
     # one motion: the joint values charted continuously along the visiting order
     motion = ct.continuity(q, lower, upper, job.index, job.operation, job.operation_names, wrist)
     q_solver = q

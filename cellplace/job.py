@@ -412,10 +412,6 @@ def _read_tool_axis(f, angle=DEG):
 #: what the per-pose tool angles (an off-axis tool_axis) do not work with yet: (test, key, what)
 _OFF_AXIS_REFUSED = (
     (lambda o: o.tolerance is not None, "tolerance", "a placement tolerance"),
-    (lambda o: o.reach_margin > 0, "reach_margin", "reach_margin"),
-    (lambda o: o.min_elbow > 0, "min_elbow", "min_elbow"),
-    (lambda o: o.min_wrist > 0, "min_wrist", "min_wrist"),
-    (lambda o: o.has_cell_limits, None, "table, keepout or floor"),
     (lambda o: o.objective == "robust", "objective", "the robust objective"),
 )
 

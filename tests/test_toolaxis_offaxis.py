@@ -298,8 +298,6 @@ def test_the_other_objectives_run_with_the_block(make_job, objective):
 def test_keys_that_do_not_combine_are_refused(make_job):
     for extra, key in [
         ("  tolerance: {xyz: [1, 1, 1], abc: [0.1, 0.1, 0.1]}", "tolerance"),
-        ("  reach_margin: 10", "reach_margin"),
-        ("  min_wrist: 5", "min_wrist"),
         ("  objective: robust", "objective"),
     ]:
         with pytest.raises(InputError, match="off the flange axis") as err:
@@ -393,3 +391,110 @@ def test_the_angle_rule_ranks_the_slack_beyond_min_margin(make_job):
     plain, strict = q6_margin(0.0), q6_margin(np.radians(1.5))
     assert plain[4] < 1.5 <= strict[4]
     assert np.all(strict >= np.minimum(plain, 1.5) - 1e-6)  # never worse where 1.5 deg was out of reach
+
+
+# ---- the design keys and the cell constraints with the angles ----------------------------------
+
+DESIGN = "  reach_margin: 20\n  min_elbow: 10\n  min_wrist: 15"
+CELL = "  table: {rectangle: [[0, -600], [1300, 600]]}\n  keepout: {radius: 150}\n  floor: {z: -400, clearance: 50}"
+
+
+@pytest.mark.parametrize("tool", [OFFSET_TOOL, TILTED_TOOL])
+def test_design_key_rows_with_the_angle_columns_against_central_differences(make_job, tool):
+    """reach_margin, min_elbow, min_wrist (TolerantMargins without a tolerance): every row,
+    frame and angle columns, against differences of its values; one angle entry per row."""
+    from cellplace.optimize.tolerance import TolerantMargins
+
+    problem = problem_from_job(make_job("free", tool=tool, extra=DESIGN))
+    assert problem.has_design_keys
+    x = _point(problem, 11, (0.6, -0.1, 0.02))
+    res, _ = problem.evaluate(x, smoothing=1e-3)
+    ref = res.q
+    rows = TolerantMargins(None)
+
+    def at(xx):  # the rows' values need a result with derivatives (their Jacobian comes along)
+        return problem.evaluate(xx, smoothing=1e-3, reference=ref)[0]
+
+    g, J = rows.values(problem, res, x)
+    assert J.shape == (g.size, problem.n_vars)
+    dense = J.toarray()
+    fd = _fd_jacobian(lambda xx: rows.values(problem, at(xx), xx)[0], x)
+    np.testing.assert_allclose(dense, fd, atol=1e-5)
+    angles = dense[:, problem.layout.angle_slice]
+    assert np.abs(angles).max() > 0.05 and (angles != 0).sum(axis=1).max() == 1
+    # with the epigraph column (the margin objective's t): one more, zero column
+    g2, J2 = rows.values(problem, res, np.r_[x, 0.0], epigraph=True)
+    assert J2.shape == (g.size, problem.n_vars + 1) and abs(J2[:, -1]).max() == 0
+
+
+@pytest.mark.parametrize("tool", [OFFSET_TOOL, TILTED_TOOL])
+def test_cell_rows_with_the_angle_columns_against_central_differences(make_job, tool):
+    """table, keepout, floor: the box's rows have no angle entries, the floor's (elbow and
+    wrist centre) one per row; all against differences of the values."""
+    problem = problem_from_job(make_job("free", tool=tool, extra=CELL))
+    x = _point(problem, 12, (0.6, -0.1, 0.02))
+    res, _ = problem.evaluate(x, smoothing=1e-3)
+    ref = res.q
+
+    def at(xx):
+        return problem.evaluate(xx, smoothing=1e-3, derivatives=False, reference=ref)[0]
+
+    g, J = problem.cell.rows(problem, res, x)
+    dense = J.toarray()
+    fd = _fd_jacobian(lambda xx: problem.cell.rows(problem, at(xx), xx)[0], x)
+    np.testing.assert_allclose(dense, fd, atol=1e-6)
+    n = problem.n_poses
+    angles = dense[:, problem.layout.angle_slice]
+    box_rows = g.size - 2 * n  # table (8 corners x 4 edges) and keep-out first, then 2 floor rows per pose
+    assert box_rows == 8 * 4 + 1
+    assert not angles[:box_rows].any()
+    assert np.abs(angles[box_rows:]).max() > 1e-3 and (angles[box_rows:] != 0).sum(axis=1).max() == 1
+
+
+def test_floor_clearance_of_the_turned_wrist_centres_is_exact(make_job, write_file):
+    """The floor's exact check (optimiser and check) measures the wrist centre of the turned
+    target. The grasp tilted 30 deg from vertical (about the box's y): turning about the TCP
+    z then moves the centre of the L-shaped tool (TCP 120 mm off the flange axis) up and down."""
+    from cellplace.optimize.problem import _wcp_z
+
+    make_job()  # writes the robot file
+    text = JOB.format(
+        operations="operations:\n  - {name: grasp, tool_axis: free}", tool=OFFSET_TOOL, x=450, extra=CELL
+    ).replace("abc: [0, 180, 0]}", "abc: [0, 150, 0]}")
+    job = load_job(write_file("tilted.yaml", text))
+    problem = problem_from_job(job)
+    x = problem.start()
+    C = problem.box2world(x)[None]
+    res = check(job)
+    turned = _wcp_z(problem, C, x[None])[0]
+    nominal = _wcp_z(problem, C)[0]
+    # the wrist centre of the reported joints (the forward transform) is the turned one
+    flange = kin.fk_tcp(job.robot, res.q, np.eye(4))
+    wcp = (flange @ job.robot.geometry.B6_inv)[:, :3, 3] @ job.base2world[2, :3] + job.base2world[2, 3]
+    np.testing.assert_allclose(turned, wcp, atol=1e-9)
+    assert np.abs(nominal - turned).max() > 1e-3  # the nominal (unturned) centre is elsewhere
+    floor, clearance = job.optimize.floor
+    np.testing.assert_allclose(res.cell["wcp"], wcp - floor - clearance, atol=1e-9)  # check measures the turned one
+    # and the optimiser's floor rows have angle entries here
+    r, _ = problem.evaluate(x, smoothing=1e-3)
+    J = problem.cell.rows(problem, r, x)[1].toarray()
+    assert np.abs(J[-problem.n_poses :, problem.layout.angle_slice]).max() > 1e-3
+
+
+@pytest.mark.parametrize("extra", [DESIGN, CELL])
+def test_design_keys_and_cell_limits_are_optimised_with_the_angles(make_job, extra):
+    """From C0 out of reach the optimiser finds a frame that holds the keys with the reported
+    angles, one motion; check agrees (verify) and its exact slacks hold."""
+    job = make_job("free", x=1000, extra=extra)
+    r = optimize_job(job)
+    assert r.feasible and r.verdict == "feasible", r.message
+    after = check(job, r.frame)
+    assert verify(job, after) and after.motion.continuous
+    problem = problem_from_job(job)
+    np.testing.assert_allclose(problem.pose_angles(r.x), after.tool_axis, atol=1e-12)
+    assert exact_status(problem, r.x)[0]
+    if extra is DESIGN:
+        assert after.wrist.min() >= np.sin(np.radians(15)) - 1e-9
+        assert np.degrees(after.elbow_bend).min() >= 10 - 1e-6
+    else:
+        assert all(np.min(v) >= -1e-9 for v in after.cell.values())

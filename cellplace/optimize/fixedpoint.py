@@ -62,13 +62,14 @@ def needs_tolerant_phase(problem, objective) -> bool:
 
 def tolerant_phase(problem, objective, x, q_ref, solver, maxiter, rec) -> TolerantOutcome:
     """Run the criterion phase in the fixed-point loop from ``x`` (``q_ref`` its joints)."""
-    if getattr(problem.layout, "angles", None) is not None:  # job.py refuses the keys; this, the option
+    angles = getattr(problem.layout, "angles", None) is not None
+    if angles and (problem.tolerance is not None or objective.name == "robust"):  # job.py refuses the keys
         from ..errors import InputError
 
         raise InputError(
             "<optimize>",
             "objective",
-            f"the {objective.name} objective, a tolerance and the design keys are not supported together with a"
+            f"the {objective.name} objective and a tolerance are not supported together with a"
             " tool_axis whose TCP is off the flange axis",
         )
     out = TolerantOutcome()

@@ -231,6 +231,8 @@ class CellLimits:
         frames = lay.block_frames(x)
         C = lay.frame(x, frames)
         gs, js = [], []
+        angles = lay.angles is not None  # per-pose tool angles: sparse rows with the angles' columns
+        per = []  # per block of rows: the pose of each row and its angle derivative, or None (the box's)
         if self.table is not None or self.keepout is not None:
             P = self.corners @ C[:3, :3].T + C[:3, 3]  # (8, 3) world
             dP = lay.tangents(x, self.corners, np.eye(3), frames)[0]  # (k, 8, 3) world
@@ -238,32 +240,72 @@ class CellLimits:
                 n, h = self._table_normals()
                 gs.append((P[:, :2] @ n.T - h - CELL_EPS).ravel() / reach)  # (8 * E,)
                 js.append(np.einsum("knj,ej->kne", dP[..., :2], n).reshape(dP.shape[0], -1).T / reach)
+                per.append(None)
             if self.keepout is not None:
                 d, grad = signed_distance(self.axis_xy, P[:, :2])
                 gs.append(np.array([(d - self.keepout - CELL_EPS) / reach]))
                 js.append(np.einsum("nj,knj->k", grad, dP[..., :2])[None] / reach)
+                per.append(None)
         if self.floor is not None:
             frames_dh = link_frames(problem.robot, res.theta)  # (N, 8, 4, 4)
             pe = frames_dh[:, 2, :3, 3]
             z_row = self.base2world[2, :3]
             ze = pe @ z_row + self.base2world[2, 3]
             # d pe = sum over joints 1, 2 of z_j x (pe - o_j) dtheta_j; dtheta = joint_map dq
-            dq = res.dq if res.dq is not None else np.zeros((lay.size,) + res.q.shape)  # values only
+            dq = res.dq if res.dq is not None else np.zeros((lay.frame_size,) + res.q.shape)  # values only
             dth = dq @ problem.robot.joint_map.T  # (k, N, 6)
-            dze = 0.0
+            dze, dze_a = 0.0, 0.0
+            diag = getattr(res, "diag", None) if angles else None
+            dth_a = None if diag is None else diag.dq @ problem.robot.joint_map.T  # (N, 6): each pose's own angle
             for j in (0, 1):
                 zj = frames_dh[:, j, :3, 2]
                 vj = np.cross(zj, pe - frames_dh[:, j, :3, 3]) @ z_row  # (N,)
                 dze = dze + vj[None] * dth[..., j]
+                if dth_a is not None:
+                    dze_a = dze_a + vj * dth_a[:, j]
+            n = res.q.shape[0]
             gs.append((ze - self.floor - self.clearance - CELL_EPS) / reach)
             js.append(np.asarray(dze).T / reach)
-            wcp = problem._wcp_in_box @ C[:3, :3].T + C[:3, 3]
-            dw = lay.tangents(x, problem._wcp_in_box, np.eye(3), frames)[0]  # (k, N, 3) world
+            per.append((np.arange(n), np.broadcast_to(np.asarray(dze_a) / reach, (n,))))
+            # the wrist centres in the box frame: turned by the pose's tool angle where it has one
+            wcp_box = (
+                problem._wcp_in_box
+                if not angles
+                else (problem._flange2box(x) @ problem.robot.geometry.B6_inv)[:, :3, 3]
+            )
+            wcp = wcp_box @ C[:3, :3].T + C[:3, 3]
+            dw = lay.tangents(x, wcp_box, np.eye(3), frames)[0]  # (k, N, 3) world
             gs.append((wcp[:, 2] - self.floor - self.clearance - CELL_EPS) / reach)
             js.append(dw[..., 2].T / reach)
+            if angles:  # the centre turns about the TCP z with the pose's angle (ToolAngleFreedom.tangents)
+                from .toolaxis import ToolAngleFreedom
+
+                tcp = C @ problem.slot2box @ _rz(problem, x)  # (N, 4, 4) world: the turned TCP frames
+                aw, _ = ToolAngleFreedom.tangents(tcp, wcp)
+                per.append((np.arange(n), aw[:, 2] / reach))
+            else:
+                per.append(None)
         if not gs:
+            if angles:
+                from scipy import sparse
+
+                return np.zeros(0), sparse.csr_matrix((0, lay.size))
             return np.zeros(0), np.zeros((0, lay.size))
+        if angles:
+            from scipy import sparse
+
+            blocks = [
+                problem.jacobian(J, None) if pp is None else problem.jacobian(J, pp[0], pp[1]) for J, pp in zip(js, per)
+            ]
+            return np.concatenate(gs), sparse.vstack(blocks, format="csr")
         return np.concatenate(gs), np.vstack(js)
+
+
+def _rz(problem, x):
+    """``Rz(psi)`` ``(N, 4, 4)`` of the per-pose tool angles of ``x``."""
+    from .toolaxis import rz
+
+    return rz(problem.pose_angles(x))
 
 
 @dataclass(frozen=True)

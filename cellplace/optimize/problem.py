@@ -145,13 +145,14 @@ class Problem:
         ``(M,)`` the row's derivative w.r.t. that pose's angle: a sparse ``(M, k)`` (CSR), one
         entry per row in the angle columns (two for rows of a pose pair: ``pose_b`` ``(M,)``
         the second pose, ``per_pose_b`` the derivative w.r.t. its angle; the continuity
-        rows). Without one, ``J`` itself."""
+        rows; ``pose`` None: rows of the box frame alone, no angle entries). Without one,
+        ``J`` itself."""
         A = self.layout.angles
         if A is None:
             return J
         from scipy import sparse
 
-        rows, cols, vals = [], [], []
+        rows, cols, vals = [np.zeros(0, dtype=int)], [np.zeros(0, dtype=int)], [np.zeros(0)]
         for p, d in ((pose, per_pose), (pose_b, per_pose_b)):
             if p is None:
                 continue
@@ -413,7 +414,7 @@ def feasible_many(problem: Problem, X, extra=0.0) -> np.ndarray:
         ok &= design_ok(problem, res)
         ok = ok.reshape(Xb.shape[0], -1).all(axis=1)
         if problem.cell is not None:
-            ok &= _cell_ok(problem, problem.layout.frames(Xb), res)
+            ok &= _cell_ok(problem, problem.layout.frames(Xb), res, Xb)
         if problem.motion is not None and ok.any():
             from .continuity import motion_ok
 
@@ -456,7 +457,7 @@ def exact_status(problem: Problem, x):
     feasible = bool(np.all(reach) and np.all(within) and np.all(margin >= problem.min_margin - 1e-9))
     feasible = feasible and bool(design_ok(problem, res).all())
     if problem.cell is not None:
-        feasible = feasible and bool(_cell_ok(problem, C[None], res)[0])
+        feasible = feasible and bool(_cell_ok(problem, C[None], res, np.asarray(x, dtype=float)[None])[0])
     if feasible and problem.motion is not None:
         from .continuity import motion_ok
 
@@ -464,15 +465,20 @@ def exact_status(problem: Problem, x):
     return feasible, float(margin.min()), res.v, q
 
 
-def _cell_ok(problem, C, res):
+def _cell_ok(problem, C, res, X=None):
     """``(M,)`` bool: the cell constraints (table, keep-out, floor clearance) hold exactly for
-    the box frames ``C`` ``(M, 4, 4)`` and their poses' transform ``res`` (M x N poses)."""
+    the box frames ``C`` ``(M, 4, 4)`` and their poses' transform ``res`` (M x N poses);
+    ``X`` ``(M, k)`` the variables (per-pose tool angles turn the wrist centres)."""
     theta = res.theta.reshape(C.shape[0], -1, 6)
-    return problem.cell.ok(C, theta, _wcp_z(problem, C), problem.robot)
+    return problem.cell.ok(C, theta, _wcp_z(problem, C, X), problem.robot)
 
 
-def _wcp_z(problem, C):
-    """World z ``(M, N)`` of the poses' wrist centres for box frames ``C`` ``(M, 4, 4)``."""
+def _wcp_z(problem, C, X=None):
+    """World z ``(M, N)`` of the poses' wrist centres for box frames ``C`` ``(M, 4, 4)`` (and,
+    with per-pose tool angles, the variables ``X`` ``(M, k)``: the turned targets' centres)."""
+    if X is not None and problem.layout.angles is not None:
+        wcp = (problem._flange2box(np.atleast_2d(X)) @ problem.robot.geometry.B6_inv)[..., :3, 3]  # (M, N, 3)
+        return np.einsum("mj,mnj->mn", C[:, 2, :3], wcp) + C[:, None, 2, 3]
     return np.einsum("mj,nj->mn", C[:, 2, :3], problem._wcp_in_box) + C[:, None, 2, 3]
 
 
@@ -499,5 +505,5 @@ def pose_feasible(problem: Problem, x) -> np.ndarray:
     ok = (res.status != kin.OUT_OF_REACH) & r.within_limits(res.q) & (margin >= problem.min_margin - 1e-9)
     ok &= design_ok(problem, res)
     if problem.cell is not None:  # the box's constraints hold for every pose alike
-        ok &= _cell_ok(problem, C[None], res)[0]
+        ok &= _cell_ok(problem, C[None], res, np.asarray(x, dtype=float)[None])[0]
     return ok

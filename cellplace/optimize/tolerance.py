@@ -404,10 +404,11 @@ class Sensitivity:
     dsin5: np.ndarray
 
 
-def _dsin5(problem, res):
-    """``d sin_q5`` along the derivative directions of ``res`` ``(m, N)``."""
+def _dsin5(problem, res, dq=None):
+    """``d sin_q5`` along the derivative directions of ``res`` ``(m, N)`` (or along ``dq``
+    ``(N, 6)``, e.g. each pose's own tool angle: ``(N,)``)."""
     robot = problem.robot
-    dtheta = robot.theta_from_q(res.dq) - robot.offset  # linear part of the joint map
+    dtheta = robot.theta_from_q(res.dq if dq is None else dq) - robot.offset  # linear part of the joint map
     th5 = res.theta[:, 4]
     return np.cos(th5 - robot.geometry.theta5_straight) * robot.signs[4] * dtheta[..., 4]
 
@@ -578,23 +579,46 @@ class TolerantMargins:
         m = problem.joint_margins()
         joints = np.flatnonzero(problem._half - m < np.pi)
         gs, Js, Ts = [], [], []
+        diag = getattr(res, "diag", None) if problem.layout.angles is not None else None
+        Ps = []  # with per-pose tool angles: per block of rows its poses and their angle derivatives
+        n = res.q.shape[0]
         if joints.size:
             d = np.remainder(res.q[:, joints] - problem._mid[joints] + np.pi, 2 * np.pi) - np.pi
             A = np.maximum(problem._half[joints] - m[joints] - aq[:, joints], 1e-6)
             gs.append(((A * A - d * d) / (2 * A)).ravel())
             Js.append((-(d / A)[None] * res.dq[:, :, joints]).reshape(res.dq.shape[0], -1).T)
             Ts.append((-0.5 * (1 + (d / A) ** 2) * bq[:, joints]).ravel())
+            if diag is not None:
+                Ps.append((np.repeat(np.arange(n), joints.size), (-(d / A) * diag.dq[:, joints]).ravel()))
         r_hi, r_lo = workspace_radii(problem)
         r, dr = _dr(problem, res)
         gs += [(r_hi - r - ar) / reach, (r - r_lo - ar) / reach, (res.axis1_gap - 1e-6 - ag) / reach**2]
         Js += [-dr.T / reach, dr.T / reach, res.daxis1_gap.T / reach**2]
         Ts += [-br / reach, -br / reach, -bg / reach**2]
+        if diag is not None:
+            g_ = problem.robot.geometry
+            dr_a = g_.a2 * g_.L3 / np.maximum(r, 1e-9) * diag.dcos_elbow
+            Ps += [
+                (np.arange(n), -dr_a / reach),
+                (np.arange(n), dr_a / reach),
+                (np.arange(n), diag.daxis1_gap / reach**2),
+            ]
         if problem.min_wrist > 0:
             sg = np.sign(res.sin_q5)
             gs.append(np.abs(res.sin_q5) - math.sin(problem.min_wrist + DESIGN_EPS) - aw)
             Js.append((sg[None] * _dsin5(problem, res)).T)
             Ts.append(-bw)
+            if diag is not None:
+                Ps.append((np.arange(n), sg * _dsin5(problem, res, diag.dq)))
         g = np.concatenate(gs)
+        if diag is not None:  # sparse: each row moves with its own pose's angle only
+            from scipy import sparse
+
+            J = sparse.vstack([problem.jacobian(Jb, *pp) for Jb, pp in zip(Js, Ps)], format="csr")
+            if epigraph:
+                col = np.concatenate(Ts) if self.robust else np.zeros(g.size)
+                J = sparse.hstack([J, sparse.csr_matrix(col[:, None])], format="csr")
+            return g, J
         J = np.vstack(Js)
         if epigraph:
             col = np.concatenate(Ts) if self.robust else np.zeros(g.size)
