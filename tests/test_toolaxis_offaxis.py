@@ -498,3 +498,30 @@ def test_design_keys_and_cell_limits_are_optimised_with_the_angles(make_job, ext
         assert np.degrees(after.elbow_bend).min() >= 10 - 1e-6
     else:
         assert all(np.min(v) >= -1e-9 for v in after.cell.values())
+
+
+def test_the_angle_rule_ranks_the_design_keys(make_job):
+    """min_wrist 54 deg at x = 450 mm: the best joint-margin angles leave the wrist at 53.9 deg
+    at two poses (q4 sits on its stop at every angle, so the joints tie and the reach margin
+    decides); ranked with the wrist's slack, the rule keeps every pose's wrist above 54 deg
+    with the joints in their limits, and check (and the exact verdict) pass."""
+    job = make_job("free", x=450, extra="  min_wrist: 54")
+    spec = ToolAxis.for_job(job)
+    assert spec.design == (0.0, 0.0, pytest.approx(np.radians(54)))
+    plain = dataclasses.replace(spec, design=(0.0, 0.0, 0.0))
+    T = check(job).tcp2base
+
+    def wrist_and_limits(s):
+        psi = s.best_angles(job.robot, job.configuration, T, job.tool)
+        q = kin.ik(job.robot, T @ rz(psi), job.tool).q[:, job.configuration]
+        wrist = np.degrees(np.arcsin(np.abs(np.sin(job.robot.theta_from_q(q)[:, 4]))))
+        return wrist, job.robot.within_limits(q)
+
+    w0, in0 = wrist_and_limits(plain)
+    w1, in1 = wrist_and_limits(spec)
+    assert in0.all() and (w0 < 54).sum() >= 2  # the premise: joint margins alone break min_wrist
+    assert in1.all() and w1.min() >= 54
+    res = check(job)
+    assert res.all_feasible and verify(job, res)
+    problem = problem_from_job(job)
+    assert exact_status(problem, problem.start())[0]

@@ -146,7 +146,9 @@ class ToolAxis:
             return None
         per_pose = [ops[o] for o in job.operation]
         if not closed_form(job.robot, job.tool):
-            return ToolAngleFreedom.of(per_pose)
+            spec = getattr(job, "optimize", None)
+            design = tuple(float(getattr(spec, k, 0.0)) for k in ("reach_margin", "min_elbow", "min_wrist"))
+            return ToolAngleFreedom.of(per_pose, design)
         return cls.of(job.robot, per_pose)
 
     @property
@@ -241,11 +243,15 @@ class ToolAngleFreedom:
     free: np.ndarray
     lo: np.ndarray
     hi: np.ndarray
+    #: the job's design keys ``(reach_margin (m), min_elbow (rad), min_wrist (rad))`` (0 = not
+    #: asked for): the angle rule ranks their slacks too (:meth:`_margins`)
+    design: tuple = (0.0, 0.0, 0.0)
 
     @classmethod
-    def of(cls, per_pose):
-        """From a per-pose list of None (fixed grasp), ``"free"`` or ``(lo, hi)`` (rad)."""
-        return cls(*_per_pose(per_pose))
+    def of(cls, per_pose, design=(0.0, 0.0, 0.0)):
+        """From a per-pose list of None (fixed grasp), ``"free"`` or ``(lo, hi)`` (rad), and the
+        design keys ``(reach_margin, min_elbow, min_wrist)`` (m, rad, rad)."""
+        return cls(*_per_pose(per_pose), tuple(float(d) for d in design))
 
     @property
     def n_poses(self) -> int:
@@ -274,8 +280,10 @@ class ToolAngleFreedom:
 
     def best_angles(self, robot, configuration, tcp2base, tool, min_margin=0.0, motion=None):
         """Per pose ``(N,)`` rad the angle in its interval with the largest worst margin (the
-        six joints' distances to their limits, rad, and the wrist centre's distance from the
-        stretched or folded arm per unit of reach; exact transform in ``configuration``); ties (within :data:`TIE`) go
+        six joints' distances to their limits, rad, the wrist centre's distance from the
+        stretched or folded arm per unit of reach beyond ``reach_margin``, and the slacks of
+        the design keys ``min_elbow``, ``min_wrist`` asked for, :attr:`design`; exact
+        transform in ``configuration``); ties (within :data:`TIE`) go
         to the larger second-worst margin, and so on (leximin), then to the angle nearest 0
         (clipped into the interval); a pose out of reach for every angle: the one nearest the
         workspace. 0 for poses without the freedom. The joints' distances count beyond
@@ -339,13 +347,13 @@ class ToolAngleFreedom:
         margin on the coarse grid to the nearest local best (ties stop the climb) and refines
         it as :meth:`best_angles` does. Neighbouring poses climbing from one angle end in the
         same basin, so their joints stay close. The first candidate that is one motion
-        (:func:`cellplace.continuity.continuity`, as ``check``) with every pose reachable and
-        within the limits by ``min_margin`` wins; ties between the climbed ones go to the
+        (:func:`cellplace.continuity.continuity`, as ``check``) with every pose reachable,
+        within the limits by ``min_margin`` and holding the design keys wins; ties between the climbed ones go to the
         larger smallest worst margin over the poses, then to the earlier start."""
         idx = np.flatnonzero(self.enabled)
         if psi is None:
             psi = self.best_angles(robot, configuration, tcp2base, tool, min_margin)
-        if idx.size == 0 or motion.ok(robot, *self._joints(robot, configuration, tcp2base, tool, psi), min_margin):
+        if idx.size == 0 or self._passes(robot, configuration, tcp2base, tool, psi, min_margin, motion) is not None:
             return psi
         T = np.asarray(tcp2base, dtype=float)[idx]
         free = self.free[idx]
@@ -369,8 +377,8 @@ class ToolAngleFreedom:
         for k, angles in enumerate([*sided, *best, *common]):  # a few candidates, each vectorised over the poses
             out = np.zeros(self.n_poses)
             out[idx] = angles
-            q, status = self._joints(robot, configuration, tcp2base, tool, out)
-            if motion.ok(robot, q, status, min_margin):
+            q = self._passes(robot, configuration, tcp2base, tool, out, min_margin, motion)
+            if q is not None:
                 worst = np.min(np.minimum(q - robot.lower, robot.upper - q))
                 found.append((-worst, k, out))
         if not found:
@@ -386,7 +394,7 @@ class ToolAngleFreedom:
         of sides of up to :data:`SIDED_JOINTS` such joints (the ones that wrap, lowest first)."""
         from .. import continuity as ct
 
-        q, _ = self._joints(robot, configuration, tcp2base, tool, psi)
+        q = self._joints(robot, configuration, tcp2base, tool, psi).q
         wrist = np.abs(np.sin(robot.theta_from_q(q)[:, 4]))
         events = ct.continuity(q, robot.lower, robot.upper, motion.index, motion.operation, None, wrist).events
         narrow = robot.upper - robot.lower <= 2 * np.pi + 1e-9
@@ -444,21 +452,49 @@ class ToolAngleFreedom:
 
     @staticmethod
     def _joints(robot, configuration, tcp2base, tool, psi):
-        """The exact joints ``(N, 6)`` and status ``(N,)`` at the targets turned by ``psi``."""
+        """The exact transform (a BranchResult) of the targets turned by ``psi``."""
         from .. import transforms as tf
         from ..virtual import solve_branch
 
         F = np.asarray(tcp2base, dtype=float) @ rz(psi) @ tf.invert(tool)
-        res = solve_branch(robot, F, configuration)
-        return res.q, res.status
+        return solve_branch(robot, F, configuration)
 
-    @staticmethod
-    def _margins(robot, configuration, T, tool, cand, min_margin=0.0, centre=None):
-        """The sorted margins ``(n, G, 7)`` of the candidates ``cand`` ``(n, G)`` of every pose
+    def _passes(self, robot, configuration, tcp2base, tool, psi, min_margin, motion):
+        """The joints ``(N, 6)`` at the angles ``psi`` if every pose is feasible (reachable,
+        within the limits by ``min_margin``, the design keys held) and they are one motion
+        (:meth:`Motion.ok`), else None."""
+        res = self._joints(robot, configuration, tcp2base, tool, psi)
+        if not motion.ok(robot, res.q, res.status, min_margin):
+            return None
+        slack = self._design_slacks(robot, res)
+        return res.q if all(np.all(v >= 0) for v in slack) else None
+
+    def _design_slacks(self, robot, res):
+        """The design keys' slacks per pose (a list of ``(N,)``, >= 0 holds; the exact check's
+        :func:`~cellplace.optimize.tolerance.pose_slacks`): ``reach_margin`` in units of the
+        robot's reach, ``min_elbow`` and ``min_wrist`` in rad; only the keys asked for."""
+        reach_margin, min_elbow, min_wrist = self.design
+        geo = robot.geometry
+        a2, L3 = abs(geo.a2), geo.L3
+        out = []
+        if reach_margin > 0 or min_elbow > 0:
+            r = np.sqrt(np.maximum(geo.a2 * geo.a2 + L3 * L3 + 2 * geo.a2 * L3 * res.cos_elbow, 0.0))
+            if reach_margin > 0:
+                out.append((np.minimum(a2 + L3 - r, r - abs(a2 - L3)) - reach_margin) / max(robot.reach, 1e-3))
+            if min_elbow > 0:
+                out.append(np.arccos(np.clip((r * r - a2 * a2 - L3 * L3) / (2 * a2 * L3), -1.0, 1.0)) - min_elbow)
+        if min_wrist > 0:
+            out.append(np.arcsin(np.minimum(np.abs(res.sin_q5), 1.0)) - min_wrist)
+        return out
+
+    def _margins(self, robot, configuration, T, tool, cand, min_margin=0.0, centre=None):
+        """The sorted margins ``(n, G, K)`` (K = 7 plus the design keys asked for) of the candidates ``cand`` ``(n, G)`` of every pose
         (:func:`_pick` chooses among them): the six joints' distances to their limits (rad)
         beyond ``min_margin`` and the wrist centre's distance from the stretched or folded arm
         divided by the robot's reach (the reach margin, as the optimiser's reach rows measure
-        it), ascending. Out of reach: below every margin, nearer the workspace better.
+        it, beyond ``reach_margin``), the design keys' slacks asked for (``min_elbow``,
+        ``min_wrist``, rad: :meth:`_design_slacks`), ascending. Out of reach: below every
+        margin, nearer the workspace better.
 
         ``centre`` ``(6,)`` rad (optional): each joint's value taken as its 2*pi-equivalent
         within half a turn of it before its distances to the limits are measured (a value on
@@ -474,7 +510,8 @@ class ToolAngleFreedom:
         base = geo.a2 * geo.a2 + geo.L3 * geo.L3
         r_str, r_fold = abs(geo.a2) + geo.L3, abs(abs(geo.a2) - geo.L3)
         reach = max(robot.reach, 1e-3)
-        margins = np.empty((n, g, 7))
+        extra = int(self.design[1] > 0) + int(self.design[2] > 0)  # min_elbow, min_wrist
+        margins = np.empty((n, g, 7 + extra))
         per = max(1, SEARCH_BLOCK // g)
         for i in range(0, n, per):
             c = cand[i : i + per]
@@ -483,14 +520,15 @@ class ToolAngleFreedom:
             # the wrist centre's distance from the stretched and the folded arm, per unit of reach
             # (linear in the WCP's motion, as the optimiser's reach rows)
             r = np.sqrt(np.maximum(base + 2 * geo.a2 * geo.L3 * res.cos_elbow, 0.0))
-            room = np.minimum(r_str - r, r - r_fold) / reach
+            room = (np.minimum(r_str - r, r - r_fold) - self.design[0]) / reach
             q = res.q if centre is None else centre + wrap_pi(res.q - centre)
             joints = np.minimum(q - robot.lower, robot.upper - q) - min_margin
-            m = np.concatenate([joints, room[:, None]], axis=-1)
+            keys = self._design_slacks(robot, res)[int(self.design[0] > 0) :]  # min_elbow, min_wrist
+            m = np.concatenate([joints, room[:, None], *[k[:, None] for k in keys]], axis=-1)
             m = np.sort(m, axis=-1)
             out = (res.status == kin.OUT_OF_REACH)[:, None]
             m = np.where(out, OUT_SCORE - (np.abs(res.v) + res.lateral)[:, None], m)
-            margins[i : i + per] = m.reshape(c.shape + (7,))
+            margins[i : i + per] = m.reshape(c.shape + (m.shape[-1],))
         return margins
 
 
@@ -518,8 +556,8 @@ class Motion:
 
 
 def _better(a, b):
-    """``a`` leximin-better than ``b`` (sorted margins ``(..., 7)``): at the first of the
-    seven that differs by more than :data:`TIE`, ``a``'s is larger."""
+    """``a`` leximin-better than ``b`` (sorted margins ``(..., K)``): at the first of the
+    K that differs by more than :data:`TIE`, ``a``'s is larger."""
     d = a - b
     sig = np.abs(d) > TIE
     first = np.argmax(sig, axis=-1)
@@ -528,7 +566,7 @@ def _better(a, b):
 
 def _climb(margins, start, free):
     """Grid indices ``(R, n)``: from ``start`` ``(R, n)`` every pose steps to its better grid
-    neighbour (leximin, ``margins`` ``(n, G, 7)``) while that is strictly better; ``free``
+    neighbour (leximin, ``margins`` ``(n, G, K)``) while that is strictly better; ``free``
     poses' grids wrap around. At most ``G`` steps, vectorised over starts and poses."""
     n, g, _ = margins.shape
     at = start.copy()
@@ -548,11 +586,11 @@ def _climb(margins, start, free):
 
 def _pick(margins, cand, centre):
     """The candidate ``(n,)`` of ``cand`` ``(n, G)`` best per pose by its sorted ``margins``
-    ``(n, G, 7)``: the largest worst margin; among those within :data:`TIE` of it, the
+    ``(n, G, K)``: the largest worst margin; among those within :data:`TIE` of it, the
     largest second-worst, and so on (leximin); then the angle nearest ``centre``."""
     n = cand.shape[0]
     alive = np.ones(cand.shape, dtype=bool)
-    for j in range(7):
+    for j in range(margins.shape[-1]):
         key = np.where(alive, margins[..., j], -np.inf)
         alive &= key >= key.max(axis=1, keepdims=True) - TIE
     key = np.where(alive, -np.abs(wrap_pi(cand - centre[:, None])), -np.inf)
