@@ -409,11 +409,10 @@ def _read_tool_axis(f, angle=DEG):
     return (lo * angle, hi * angle)
 
 
-#: what the per-pose tool angles (an off-axis tool_axis) do not work with yet: (test, key, what)
-_OFF_AXIS_REFUSED = (
-    (lambda o: o.tolerance is not None, "tolerance", "a placement tolerance"),
-    (lambda o: o.objective == "robust", "objective", "the robust objective"),
-)
+#: what the per-pose tool angles (an off-axis tool_axis) do not work with yet: (test, key, what);
+#: none since issue 11 (continuity, the design keys, the cell constraints, a tolerance and the
+#: robust objective all take the angles' columns), kept for a key that may not
+_OFF_AXIS_REFUSED = ()
 
 
 def _check_tool_axis(f, robot, tool, optimize=None, top=None):

@@ -11,7 +11,6 @@ from cellplace import kinematics as kin
 from cellplace.check import check, csv_columns, csv_rows, verify
 from cellplace.cli import cli
 from cellplace.documents import check_document
-from cellplace.errors import InputError
 from cellplace.job import load_job
 from cellplace.optimize import exact_status, optimize, optimize_job, problem_from_job
 from cellplace.optimize.constraints import manipulability_and_gradient
@@ -295,24 +294,21 @@ def test_the_other_objectives_run_with_the_block(make_job, objective):
         assert r.feasible and r.tolerance.held > 0
 
 
-def test_keys_that_do_not_combine_are_refused(make_job):
-    for extra, key in [
-        ("  tolerance: {xyz: [1, 1, 1], abc: [0.1, 0.1, 0.1]}", "tolerance"),
-        ("  objective: robust", "objective"),
-    ]:
-        with pytest.raises(InputError, match="off the flange axis") as err:
-            make_job("free", extra=extra)
-        assert key in err.value.key
-    # on the flange axis the closed form still takes them
-    make_job("free", tool="{xyz: [0, 0, 100], abc: [0, 0, 0]}", extra="  reach_margin: 10")
+def test_no_optimize_key_is_refused_with_the_angles(make_job):
+    """Since issue 11 every optimize key combines with per-pose tool angles (an empty refusal list)."""
+    from cellplace.job import _OFF_AXIS_REFUSED
 
-
-def test_the_robust_option_is_refused(make_job, runner):
-    job = make_job("free", x=1000)
-    with pytest.raises(InputError, match="off the flange axis"):
-        optimize_job(job, objective="robust")
-    out = runner.invoke(cli, ["optimize", str(job.file), "--objective", "robust"])
-    assert out.exit_code == 2 and "off the flange axis" in out.output
+    assert _OFF_AXIS_REFUSED == ()
+    for extra in (
+        "  continuity: true",
+        "  tolerance: {xyz: [1, 1, 1], abc: [0.1, 0.1, 0.1]}",
+        "  reach_margin: 10",
+        "  min_wrist: 5",
+        "  objective: robust",
+        "  floor: {z: -400, clearance: 0}",
+    ):
+        job = make_job("free", extra=extra)
+        assert problem_from_job(job).layout.angles is not None
 
 
 def test_the_global_stage_runs_with_the_angles_settled_per_start(make_job):
@@ -525,3 +521,84 @@ def test_the_angle_rule_ranks_the_design_keys(make_job):
     assert res.all_feasible and verify(job, res)
     problem = problem_from_job(job)
     assert exact_status(problem, problem.start())[0]
+
+
+# ---- a placement tolerance and the robust objective with the angles -----------------------------
+
+#: joint 4 over +-200 deg: on the tight robot q4 sits on its +-180 stop at every pose (the
+#: tool points down), so with one motion no frame error at all is held there
+WIDE4 = ([-180, -180, -180, -200, -180, -Q6], [180, 180, 180, 200, 180, Q6])
+
+
+@pytest.fixture
+def wide_job(write_file):
+    write_file("wide4.yaml", weiss_with_limits(*WIDE4))
+
+    def make(extra="", x=1000, name="wide.yaml"):
+        text = JOB.format(
+            operations="operations:\n  - {name: grasp, tool_axis: free}", tool=OFFSET_TOOL, x=x, extra=extra
+        ).replace("robot: tight.yaml", "robot: wide4.yaml")
+        return load_job(write_file(name, text))
+
+    return make
+
+
+def test_allowances_hold_the_angles_and_the_tolerant_rows_get_their_columns(wide_job):
+    """The allowances of a problem with angles are those of its frozen copy (the angles held,
+    the turned targets); the tolerant rows (tolerance and robust) against central differences
+    with the allowances fixed, frame and angle columns, and the robust t column."""
+    from cellplace.optimize.tolerance import TolerantMargins, allowances, uniform_delta
+
+    problem = problem_from_job(wide_job(extra="  reach_margin: 5\n  min_wrist: 5", x=450))
+    x = _point(problem, 13, (0.6, -0.1, 0.02))
+    delta = uniform_delta(2e-3)
+    a = allowances(problem, x, delta)
+    frozen, xf = problem.frozen(x)
+    b = allowances(frozen, xf, delta)
+    for name in ("q", "r", "gap", "sin5", "q2", "r2", "gap2", "sin52"):
+        np.testing.assert_allclose(getattr(a, name), getattr(b, name), atol=1e-12, err_msg=name)
+    # not the allowances of the unturned targets (the angles matter)
+    plain = dataclasses.replace(problem, tool_angles=None, motion=None)
+    assert np.abs(allowances(plain, x[:3], delta).q - a.q).max() > 1e-4
+    res, _ = problem.evaluate(x, smoothing=1e-3)
+    ref = res.q
+
+    def at(xx):
+        return problem.evaluate(xx, smoothing=1e-3, reference=ref)[0]
+
+    for rows, xx in ((TolerantMargins(a, 1.0), x), (TolerantMargins(a, 1.0, robust=True), np.r_[x, 1e-3])):
+        g, J = rows.values(problem, res, xx, epigraph=rows.robust)
+        fd = _fd_jacobian(lambda v: rows.values(problem, at(v[: problem.n_vars]), v, epigraph=rows.robust)[0], xx)
+        np.testing.assert_allclose(J.toarray(), fd, atol=1e-5)
+        assert (J.toarray()[:, problem.layout.angle_slice] != 0).sum(axis=1).max() == 1
+
+
+def test_a_requested_tolerance_is_held_with_the_angles(wide_job):
+    """optimize with a tolerance (+-1 mm, +-0.1 deg) and one motion: the result holds it by the
+    exact check at the corners and samples (the angles held at the result's), check agrees."""
+    from cellplace.optimize.tolerance import check_tolerance
+
+    job = wide_job(extra="  tolerance: {xyz: [1, 1, 1], abc: [0.1, 0.1, 0.1]}")
+    r = optimize_job(job)
+    assert r.feasible and r.tolerant, r.message
+    problem = problem_from_job(job)
+    assert check_tolerance(problem, r.x, job.optimize.tolerance, samples=256, seed=3).held
+    after = check(job, r.frame)
+    assert verify(job, after) and after.motion.continuous
+    np.testing.assert_allclose(problem.pose_angles(r.x), after.tool_axis, atol=1e-12)
+    # without the angles held the tolerance would not even be defined per pose: the frozen copy is checked
+    assert r.tolerance.held >= 1e-3 - 1e-6
+
+
+def test_the_robust_objective_runs_with_the_angles(wide_job, runner):
+    """objective robust: a feasible, one-motion result whose value is the held tolerance (exact
+    check, angles held), larger than the nearest result's; the CLI option too."""
+    job = wide_job()
+    near = optimize_job(job)
+    rob = optimize_job(job, objective="robust")
+    assert near.feasible and rob.feasible
+    assert rob.fun == pytest.approx(rob.tolerance.held) and rob.fun > near.tolerance.held
+    after = check(job, rob.frame)
+    assert verify(job, after) and after.motion.continuous
+    out = runner.invoke(cli, ["optimize", str(job.file), "--objective", "robust", "--no-timing", "--starts", "0"])
+    assert out.exit_code == 0, out.output

@@ -61,21 +61,58 @@ def needs_tolerant_phase(problem, objective) -> bool:
 
 
 def tolerant_phase(problem, objective, x, q_ref, solver, maxiter, rec) -> TolerantOutcome:
-    """Run the criterion phase in the fixed-point loop from ``x`` (``q_ref`` its joints)."""
-    angles = getattr(problem.layout, "angles", None) is not None
-    if angles and (problem.tolerance is not None or objective.name == "robust"):  # job.py refuses the keys
-        from ..errors import InputError
+    """Run the criterion phase in the fixed-point loop from ``x`` (``q_ref`` its joints).
 
-        raise InputError(
-            "<optimize>",
-            "objective",
-            f"the {objective.name} objective and a tolerance are not supported together with a"
-            " tool_axis whose TCP is off the flange axis",
-        )
+    Per-pose tool angles with a requested tolerance (:func:`_with_angles_held`): the loop runs
+    on the frame alone, the angles held at the reported ones (the result reports those)."""
+    if getattr(problem.layout, "angles", None) is not None and problem.tolerance is not None:
+        return _with_angles_held(problem, objective, x, q_ref, solver, maxiter, rec)
+    return _tolerant_phase(problem, objective, x, q_ref, solver, maxiter, rec)
+
+
+def _with_angles_held(problem, objective, x, q_ref, solver, maxiter, rec) -> TolerantOutcome:
+    """The fixed-point loop of a problem with per-pose tool angles and a requested tolerance.
+
+    The result reports the rule's angles at its frame (:meth:`Problem.settle_angles`), not the
+    optimiser's, and the tolerance is verified with those. So each attempt holds the angles
+    at the reported ones at its start (:meth:`Problem.frozen`: the frame alone is optimised,
+    as the allowances already assume), settles them at its end and verifies there; a failure
+    doubles the second-order factor and starts the next attempt from the settled point (at
+    most :data:`TIGHTEN` attempts). Phase records and ``x`` are in the full variables."""
+    out = TolerantOutcome()
+    sl = problem.layout.angle_slice
+    xs = problem.settle_angles(x)
+    factor = 1.0
+    for _ in range(TIGHTEN):
+        fp, xf = problem.frozen(xs)
+        sub = _tolerant_phase(fp, objective, xf, q_ref, solver, maxiter, rec, factor=factor, tighten=1)
+        angles = xs[sl]
+        for ph in sub.phases:
+            ph.x = np.concatenate([np.asarray(ph.x, dtype=float)[: fp.n_vars], angles])
+        out.phases += sub.phases
+        out.rounds += sub.rounds
+        out.converged, out.solver_converged = sub.converged, sub.solver_converged
+        if sub.x is None or rec.exhausted:
+            if sub.x is not None:
+                out.x = problem.settle_angles(np.concatenate([sub.x, angles]))
+                out.exact = exact_status(problem, out.x)
+            break
+        xs = problem.settle_angles(np.concatenate([sub.x, angles]))
+        exact = exact_status(problem, xs)
+        if not exact[0]:
+            break
+        out.x, out.exact, q_ref = xs, exact, exact[3]
+        out.check = check_tolerance(problem, xs, problem.tolerance)
+        if out.check.held:
+            break
+        factor *= 2.0
+    return out
+
+
+def _tolerant_phase(problem, objective, x, q_ref, solver, maxiter, rec, factor=1.0, tighten=TIGHTEN) -> TolerantOutcome:
     out = TolerantOutcome()
     delta = problem.tolerance
     robust = objective.name == "robust"
-    factor = 1.0
     x0, q0 = np.array(x, dtype=float), q_ref
     if not robust:
         # continuation: the plain objective first (nominal feasibility only), then tighten
@@ -86,7 +123,7 @@ def tolerant_phase(problem, objective, x, q_ref, solver, maxiter, rec) -> Tolera
         out.phases.append(ph)
         if exact[0]:
             x0, q0 = ph.x, exact[3]
-    for attempt in range(TIGHTEN):
+    for attempt in range(tighten):
         x, q_ref, t_ref, t_prev = x0.copy(), q0, 1e-3, None
         out.converged = False
         second, second_r, t_meas = None, None, None  # second-order parts, measured at round 0

@@ -421,7 +421,11 @@ def _dr(problem, res):
 
 def sensitivity(problem, x, reference=None) -> Sensitivity:
     """:class:`Sensitivity` at ``x`` (exact transform; ``reference`` joints pick the 2*pi
-    equivalents), from the analytic derivatives of a six-parameter copy of the box block."""
+    equivalents), from the analytic derivatives of a six-parameter copy of the box block.
+    Per-pose tool angles are held at ``x``'s values (:meth:`Problem.frozen`: the frame error
+    moves the box, the grasp angles stay, as a program in the box frame would)."""
+    if getattr(problem.layout, "angles", None) is not None:
+        problem, x = problem.frozen(x)
     lay = problem.layout
     b = problem._box
     p = problem.params(x)
@@ -490,7 +494,11 @@ def allowances(problem, x, delta, reference=None, second=None) -> Allowances:
 
     ``second``: an earlier :class:`Allowances` whose second-order part is reused (it
     changes slowly along the fixed-point iteration; measuring it costs one solve of 64
-    frames x N poses, the first-order part one derivative solve of N poses)."""
+    frames x N poses, the first-order part one derivative solve of N poses). Per-pose tool
+    angles are held at ``x``'s values (:meth:`Problem.frozen`), as in :func:`check_tolerance`:
+    the allowances are per pose, so the rows of the problem with the angles take them."""
+    if getattr(problem.layout, "angles", None) is not None:
+        problem, x = problem.frozen(x)
     delta = np.asarray(delta, dtype=float)
     s = sensitivity(problem, x, reference)
     aq = np.einsum("i,inj->nj", delta, np.abs(s.dq))
