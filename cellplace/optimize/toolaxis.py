@@ -341,49 +341,60 @@ class ToolAngleFreedom:
         (the rule of :meth:`best_angles` with ``motion``; a function of the targets only, so
         ``check`` and ``optimize`` report the same).
 
-        The candidates, in order: the per-pose angles ``psi`` (default :meth:`best_angles`
-        without ``motion``); then, from each of :data:`MOTION_STARTS` common angles (spread
-        evenly over every pose's interval, as a fraction of it), every pose climbs its leximin
-        margin on the coarse grid to the nearest local best (ties stop the climb) and refines
-        it as :meth:`best_angles` does. Neighbouring poses climbing from one angle end in the
-        same basin, so their joints stay close. The first candidate that is one motion
+        The per-pose angles ``psi`` (default :meth:`best_angles` without ``motion``) if they
+        pass; else three families of candidates, tried in this order, each vectorised over the
+        poses: :meth:`_sided` (a joint that wraps charted on one side of its stop),
+        :meth:`_climbed` (every pose climbs its margin from common starting angles) and
+        :meth:`_common` (one common angle). A candidate passes if it is one motion
         (:func:`cellplace.continuity.continuity`, as ``check``) with every pose reachable,
-        within the limits by ``min_margin`` and holding the design keys wins; ties between the climbed ones go to the
-        larger smallest worst margin over the poses, then to the earlier start."""
+        within the limits by ``min_margin`` and holding the design keys (:meth:`_passes`); the
+        first family with a passing candidate decides: its candidate with the largest smallest
+        joint margin over the poses, ties to the earlier one."""
         idx = np.flatnonzero(self.enabled)
         if psi is None:
             psi = self.best_angles(robot, configuration, tcp2base, tool, min_margin)
         if idx.size == 0 or self._passes(robot, configuration, tcp2base, tool, psi, min_margin, motion) is not None:
             return psi
         T = np.asarray(tcp2base, dtype=float)[idx]
+        families = (
+            lambda: self._sided(robot, configuration, tcp2base, T, tool, idx, psi, min_margin, motion),
+            lambda: self._climbed(robot, configuration, T, tool, idx, min_margin, grid),
+            lambda: self._common(robot, configuration, T, tool, idx, min_margin),
+        )
+        for family in families:  # three families, the later ones only when the earlier found nothing
+            found = []
+            for k, angles in enumerate(family()):  # a few candidates, each vectorised over the poses
+                out = np.zeros(self.n_poses)
+                out[idx] = angles
+                q = self._passes(robot, configuration, tcp2base, tool, out, min_margin, motion)
+                if q is not None:
+                    worst = np.min(np.minimum(q - robot.lower, robot.upper - q))
+                    found.append((-worst, k, out))
+            if found:
+                return min(found, key=lambda f: (f[0], f[1]))[2]
+        return None
+
+    def _climbed(self, robot, configuration, T, tool, idx, min_margin, grid=None):
+        """:data:`MOTION_STARTS` candidates ``(n,)``: from each common angle (spread evenly over
+        every pose's interval, as a fraction of it) every pose climbs its leximin margin on the
+        coarse grid (``grid`` = ``(cand, margins)`` if already computed) to the nearest local
+        best (ties stop the climb), refined as :meth:`best_angles` does. Neighbouring poses
+        climbing from one angle end in the same basin, so their joints stay close."""
         free = self.free[idx]
         cand, margins = grid if grid is not None else (None, None)
         if cand is None:
             cand = self._grid(idx)
             margins = self._margins(robot, configuration, T, tool, cand, min_margin)
         n, g = cand.shape
-        u = (np.arange(MOTION_STARTS) + 0.5) / MOTION_STARTS  # fractions of every pose's interval
+        r = MOTION_STARTS
+        u = (np.arange(r) + 0.5) / r  # fractions of every pose's interval
         start = np.rint(u[:, None] * np.where(free, g, g - 1)[None]).astype(int) % g  # (R, n) grid indices
         at = _climb(margins, start, free)  # (R, n)
-        r = MOTION_STARTS
         best = cand[np.arange(n)[None], at].ravel()
-        Ti = np.tile(T, (r, 1, 1))
-        tiled = np.tile(idx, r)
-        best = self._refine(robot, configuration, Ti, tool, best, best.copy(), tiled, min_margin)
-        best = np.where(np.tile(free, r), wrap_pi(best), best).reshape(r, n)
-        common = self._common(robot, configuration, T, tool, idx, min_margin)
-        sided = self._sided(robot, configuration, tcp2base, T, tool, idx, psi, min_margin, motion)
-        found = []
-        for k, angles in enumerate([*sided, *best, *common]):  # a few candidates, each vectorised over the poses
-            out = np.zeros(self.n_poses)
-            out[idx] = angles
-            q = self._passes(robot, configuration, tcp2base, tool, out, min_margin, motion)
-            if q is not None:
-                worst = np.min(np.minimum(q - robot.lower, robot.upper - q))
-                found.append((-worst, k, out))
-        if not found:
-            return None
-        return min(found, key=lambda f: (f[0], f[1]))[2]
+        best = self._refine(
+            robot, configuration, np.tile(T, (r, 1, 1)), tool, best, best.copy(), np.tile(idx, r), min_margin
+        )
+        return list(np.where(np.tile(free, r), wrap_pi(best), best).reshape(r, n))
 
     def _sided(self, robot, configuration, tcp2base, T, tool, idx, psi, min_margin, motion):
         """Candidates ``(n,)`` for a motion whose per-pose angles ``psi`` put a joint on both
