@@ -418,7 +418,7 @@ _OFF_AXIS_REFUSED = ()
 def _check_tool_axis(f, robot, tool, optimize=None, top=None):
     """``tool_axis`` with the TCP on the flange axis is solved in closed form (joint 6 only);
     off it (or with a flange axis that is not joint 6's) the optimiser carries one angle per
-    pose, which does not combine with the keys of :data:`_OFF_AXIS_REFUSED` yet. Without
+    pose, which combines with every optimize key (:data:`_OFF_AXIS_REFUSED` is empty). Without
     ``optimize`` (a caller that has the closed form only: a cell's station) off-axis is refused."""
     from .optimize.toolaxis import closed_form, on_flange_axis
 
