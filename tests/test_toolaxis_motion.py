@@ -21,12 +21,12 @@ TILTED_TOOL = "{xyz: [0, 0, 150], abc: [0, 30, 0]}"
 
 JOB = """\
 robot: tight.yaml
-box: {{layout: grid, counts: [3, 4], spacing: [50, 50]}}
+box: {{layout: grid, counts: [{k}, {m}], spacing: [50, 50]}}
 tcp2slot: {{xyz: [0, 0, 0], abc: [0, 180, 0]}}
 operations:
   - {{name: grasp, tool_axis: {axis}}}
 tool: {tool}
-frame: {{xyz: [{x}, {y}, {z}], abc: [70, 0, 0]}}
+frame: {{xyz: [{x}, {y}, {z}], abc: [{a}, 0, 0]}}
 optimize:
   variables: [x, y, z]
   bounds: {{x: [200, 1300], y: [-400, 400], z: [-100, 100]}}
@@ -42,8 +42,10 @@ SPLIT = (231.0, 400.0, -100.0)
 def make_job(write_file):
     write_file("tight.yaml", weiss_with_limits([-180] * 5 + [-Q6], [180] * 5 + [Q6]))
 
-    def make(axis="free", tool=OFFSET_TOOL, xyz=(350, -125, 0), extra="", name="job.yaml"):
-        text = JOB.format(axis=axis, tool=tool, x=xyz[0], y=xyz[1], z=xyz[2], extra=extra)
+    def make(axis="free", tool=OFFSET_TOOL, xyz=(350, -125, 0), extra="", name="job.yaml", counts=(3, 4), a=70):
+        text = JOB.format(
+            axis=axis, tool=tool, x=xyz[0], y=xyz[1], z=xyz[2], a=a, k=counts[0], m=counts[1], extra=extra
+        )
         return load_job(write_file(name, text))
 
     return make
@@ -192,6 +194,25 @@ def test_per_pose_best_angles_break_the_motion_and_one_motion_angles_are_reporte
 
 def _rz_all(psi):
     return np.stack([hand_frame(abc_deg=(np.degrees(a), 0, 0)) for a in psi])
+
+
+def test_where_no_one_motion_angles_are_found_the_per_pose_ones_are_reported(make_job, runner):
+    """A 4 x 5 box at (300, 200, -100) mm, yaw 0: the per-pose angles put joint 3 on both sides
+    of its stop and none of the rule's candidates is one motion. check reports the per-pose
+    angles, every pose feasible, and exits 1 naming the wrap: not found, which does not mean
+    that no one-motion choice exists."""
+    job = make_job(xyz=(300, 200, -100), a=0, counts=(4, 5))
+    spec = ToolAxis.for_job(job)
+    targets = np.linalg.inv(job.base2world) @ job.box2world @ job.slot2box
+    plain = spec.best_angles(job.robot, job.configuration, targets, job.tool)
+    motion = Motion(job.index, job.operation)
+    assert spec.motion_angles(job.robot, job.configuration, targets, job.tool, 0.0, motion, plain) is None
+    res = check(job)
+    np.testing.assert_array_equal(res.tool_axis, plain)
+    assert res.all_feasible and not res.motion.continuous and not verify(job, res)
+    assert any("wrap of joint 3" in r for r in res.motion.reasons)
+    out = runner.invoke(cli, ["check", str(job.file)])
+    assert out.exit_code == 1 and "wrap of joint 3" in out.output
 
 
 def test_the_per_pose_angles_stay_where_they_are_one_motion(make_job):
