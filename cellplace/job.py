@@ -118,8 +118,7 @@ class OptimizeSpec:
     flip between neighbouring poses): a constraint of the optimiser and, in ``check``,
     a break makes the result infeasible. Default True; a job may say ``false`` (per-pose
     feasibility only: faster, docs/search-and-continuity.md). ``continuity_given``: whether the
-    file said it (a job with an off-axis ``tool_axis`` defaults to False: see
-    :func:`_check_tool_axis`).
+    file said it.
     """
 
     variables: tuple = VARIABLES
@@ -410,22 +409,16 @@ def _read_tool_axis(f, angle=DEG):
     return (lo * angle, hi * angle)
 
 
-#: what the per-pose tool angles (an off-axis tool_axis) do not work with yet: (test, key, what)
-_OFF_AXIS_REFUSED = (
-    (lambda o: o.continuity and o.continuity_given, "continuity", "continuity: true"),
-    (lambda o: o.tolerance is not None, "tolerance", "a placement tolerance"),
-    (lambda o: o.reach_margin > 0, "reach_margin", "reach_margin"),
-    (lambda o: o.min_elbow > 0, "min_elbow", "min_elbow"),
-    (lambda o: o.min_wrist > 0, "min_wrist", "min_wrist"),
-    (lambda o: o.has_cell_limits, None, "table, keepout or floor"),
-    (lambda o: o.objective == "robust", "objective", "the robust objective"),
-)
+#: what the per-pose tool angles (an off-axis tool_axis) do not work with yet: (test, key, what);
+#: none since issue 11 (continuity, the design keys, the cell constraints, a tolerance and the
+#: robust objective all take the angles' columns), kept for a key that may not
+_OFF_AXIS_REFUSED = ()
 
 
 def _check_tool_axis(f, robot, tool, optimize=None, top=None):
     """``tool_axis`` with the TCP on the flange axis is solved in closed form (joint 6 only);
     off it (or with a flange axis that is not joint 6's) the optimiser carries one angle per
-    pose, which does not combine with the keys of :data:`_OFF_AXIS_REFUSED` yet. Without
+    pose, which combines with every optimize key (:data:`_OFF_AXIS_REFUSED` is empty). Without
     ``optimize`` (a caller that has the closed form only: a cell's station) off-axis is refused."""
     from .optimize.toolaxis import closed_form, on_flange_axis
 
@@ -652,11 +645,6 @@ def job_from_data(data, file="<job>", job_dir=None):
     for i, axis in enumerate(op_tool_axis):
         if axis is not None:
             _check_tool_axis(top["operations"].list()[i]["tool_axis"], robot, tool, optimize, top)
-    if optimize.continuity and not optimize.continuity_given and any(a is not None for a in op_tool_axis):
-        from .optimize.toolaxis import closed_form
-
-        if not closed_form(robot, tool):  # per-pose tool angles: continuity is not optimised with them yet
-            optimize = dataclasses.replace(optimize, continuity=False)
     half = 0.5 * (robot.upper - robot.lower)
     if optimize.min_margin >= half.min():
         unit = "deg" if angle == DEG else "rad"

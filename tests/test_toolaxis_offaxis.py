@@ -11,7 +11,6 @@ from cellplace import kinematics as kin
 from cellplace.check import check, csv_columns, csv_rows, verify
 from cellplace.cli import cli
 from cellplace.documents import check_document
-from cellplace.errors import InputError
 from cellplace.job import load_job
 from cellplace.optimize import exact_status, optimize, optimize_job, problem_from_job
 from cellplace.optimize.constraints import manipulability_and_gradient
@@ -177,7 +176,10 @@ def test_jacobians_stay_sparse_for_1000_poses(make_job):
     job = make_job("free", ops=None)
     problem = problem_from_job(job)
     big = dataclasses.replace(
-        problem, slot2box=np.tile(problem.slot2box, (84, 1, 1))[:1000], tool_angles=ToolAngleFreedom.of(["free"] * 1000)
+        problem,
+        slot2box=np.tile(problem.slot2box, (84, 1, 1))[:1000],
+        tool_angles=ToolAngleFreedom.of(["free"] * 1000),
+        motion=None,  # the limit rows only (the 12 poses' motion pairs do not fit 1000 poses)
     )
     assert big.n_vars == 1003
     x = big.start()
@@ -282,31 +284,31 @@ def test_the_other_objectives_run_with_the_block(make_job, objective):
     r = optimize(problem_from_job(job), objective=objective, maxiter=60)
     assert r.feasible
     assert verify(job, check(job, r.frame))
-    if objective == "margin":  # away from the boundary: the held tolerance (angles fixed) is positive
-        assert r.tolerance.held > 0
+    if objective == "margin":
+        # one motion (the default): q4 sits on its +-180 stop at every pose (the tool points
+        # down), so the smallest frame error splits it across the stop: the held tolerance is 0
+        assert r.tolerance.held == 0.0 and r.tolerance.failure["what"] == "motion"
+        # per pose (continuity: false), away from the boundary the held tolerance (angles fixed) is positive
+        loose = make_job("free", x=1000, extra="  continuity: false", name="loose.yaml")
+        r = optimize(problem_from_job(loose), objective=objective, maxiter=60)
+        assert r.feasible and r.tolerance.held > 0
 
 
-def test_keys_that_do_not_combine_are_refused(make_job):
-    for extra, key in [
-        ("  continuity: true", "continuity"),
-        ("  tolerance: {xyz: [1, 1, 1], abc: [0.1, 0.1, 0.1]}", "tolerance"),
-        ("  reach_margin: 10", "reach_margin"),
-        ("  min_wrist: 5", "min_wrist"),
-        ("  objective: robust", "objective"),
-    ]:
-        with pytest.raises(InputError, match="off the flange axis") as err:
-            make_job("free", extra=extra)
-        assert key in err.value.key
-    # on the flange axis the closed form still takes them
-    make_job("free", tool="{xyz: [0, 0, 100], abc: [0, 0, 0]}", extra="  reach_margin: 10")
+def test_no_optimize_key_is_refused_with_the_angles(make_job):
+    """Since issue 11 every optimize key combines with per-pose tool angles (an empty refusal list)."""
+    from cellplace.job import _OFF_AXIS_REFUSED
 
-
-def test_the_robust_option_is_refused(make_job, runner):
-    job = make_job("free", x=1000)
-    with pytest.raises(InputError, match="off the flange axis"):
-        optimize_job(job, objective="robust")
-    out = runner.invoke(cli, ["optimize", str(job.file), "--objective", "robust"])
-    assert out.exit_code == 2 and "off the flange axis" in out.output
+    assert _OFF_AXIS_REFUSED == ()
+    for extra in (
+        "  continuity: true",
+        "  tolerance: {xyz: [1, 1, 1], abc: [0.1, 0.1, 0.1]}",
+        "  reach_margin: 10",
+        "  min_wrist: 5",
+        "  objective: robust",
+        "  floor: {z: -400, clearance: 0}",
+    ):
+        job = make_job("free", extra=extra)
+        assert problem_from_job(job).layout.angles is not None
 
 
 def test_the_global_stage_runs_with_the_angles_settled_per_start(make_job):
@@ -385,3 +387,218 @@ def test_the_angle_rule_ranks_the_slack_beyond_min_margin(make_job):
     plain, strict = q6_margin(0.0), q6_margin(np.radians(1.5))
     assert plain[4] < 1.5 <= strict[4]
     assert np.all(strict >= np.minimum(plain, 1.5) - 1e-6)  # never worse where 1.5 deg was out of reach
+
+
+# ---- the design keys and the cell constraints with the angles ----------------------------------
+
+DESIGN = "  reach_margin: 20\n  min_elbow: 10\n  min_wrist: 15"
+CELL = "  table: {rectangle: [[0, -600], [1300, 600]]}\n  keepout: {radius: 150}\n  floor: {z: -400, clearance: 50}"
+
+
+@pytest.mark.parametrize("tool", [OFFSET_TOOL, TILTED_TOOL])
+def test_design_key_rows_with_the_angle_columns_against_central_differences(make_job, tool):
+    """reach_margin, min_elbow, min_wrist (TolerantMargins without a tolerance): every row,
+    frame and angle columns, against differences of its values; one angle entry per row."""
+    from cellplace.optimize.tolerance import TolerantMargins
+
+    problem = problem_from_job(make_job("free", tool=tool, extra=DESIGN))
+    assert problem.has_design_keys
+    x = _point(problem, 11, (0.6, -0.1, 0.02))
+    res, _ = problem.evaluate(x, smoothing=1e-3)
+    ref = res.q
+    rows = TolerantMargins(None)
+
+    def at(xx):  # the rows' values need a result with derivatives (their Jacobian comes along)
+        return problem.evaluate(xx, smoothing=1e-3, reference=ref)[0]
+
+    g, J = rows.values(problem, res, x)
+    assert J.shape == (g.size, problem.n_vars)
+    dense = J.toarray()
+    fd = _fd_jacobian(lambda xx: rows.values(problem, at(xx), xx)[0], x)
+    np.testing.assert_allclose(dense, fd, atol=1e-5)
+    angles = dense[:, problem.layout.angle_slice]
+    assert np.abs(angles).max() > 0.05 and (angles != 0).sum(axis=1).max() == 1
+    # with the epigraph column (the margin objective's t): one more, zero column
+    g2, J2 = rows.values(problem, res, np.r_[x, 0.0], epigraph=True)
+    assert J2.shape == (g.size, problem.n_vars + 1) and abs(J2[:, -1]).max() == 0
+
+
+@pytest.mark.parametrize("tool", [OFFSET_TOOL, TILTED_TOOL])
+def test_cell_rows_with_the_angle_columns_against_central_differences(make_job, tool):
+    """table, keepout, floor: the box's rows have no angle entries, the floor's (elbow and
+    wrist centre) one per row; all against differences of the values."""
+    problem = problem_from_job(make_job("free", tool=tool, extra=CELL))
+    x = _point(problem, 12, (0.6, -0.1, 0.02))
+    res, _ = problem.evaluate(x, smoothing=1e-3)
+    ref = res.q
+
+    def at(xx):
+        return problem.evaluate(xx, smoothing=1e-3, derivatives=False, reference=ref)[0]
+
+    g, J = problem.cell.rows(problem, res, x)
+    dense = J.toarray()
+    fd = _fd_jacobian(lambda xx: problem.cell.rows(problem, at(xx), xx)[0], x)
+    np.testing.assert_allclose(dense, fd, atol=1e-6)
+    n = problem.n_poses
+    angles = dense[:, problem.layout.angle_slice]
+    box_rows = g.size - 2 * n  # table (8 corners x 4 edges) and keep-out first, then 2 floor rows per pose
+    assert box_rows == 8 * 4 + 1
+    assert not angles[:box_rows].any()
+    assert np.abs(angles[box_rows:]).max() > 1e-3 and (angles[box_rows:] != 0).sum(axis=1).max() == 1
+
+
+def test_floor_clearance_of_the_turned_wrist_centres_is_exact(make_job, write_file):
+    """The floor's exact check (optimiser and check) measures the wrist centre of the turned
+    target. The grasp tilted 30 deg from vertical (about the box's y): turning about the TCP
+    z then moves the centre of the L-shaped tool (TCP 120 mm off the flange axis) up and down."""
+    from cellplace.optimize.problem import _wcp_z
+
+    make_job()  # writes the robot file
+    text = JOB.format(
+        operations="operations:\n  - {name: grasp, tool_axis: free}", tool=OFFSET_TOOL, x=450, extra=CELL
+    ).replace("abc: [0, 180, 0]}", "abc: [0, 150, 0]}")
+    job = load_job(write_file("tilted.yaml", text))
+    problem = problem_from_job(job)
+    x = problem.start()
+    C = problem.box2world(x)[None]
+    res = check(job)
+    turned = _wcp_z(problem, C, x[None])[0]
+    nominal = _wcp_z(problem, C)[0]
+    # the wrist centre of the reported joints (the forward transform) is the turned one
+    flange = kin.fk_tcp(job.robot, res.q, np.eye(4))
+    wcp = (flange @ job.robot.geometry.B6_inv)[:, :3, 3] @ job.base2world[2, :3] + job.base2world[2, 3]
+    np.testing.assert_allclose(turned, wcp, atol=1e-9)
+    assert np.abs(nominal - turned).max() > 1e-3  # the nominal (unturned) centre is elsewhere
+    floor, clearance = job.optimize.floor
+    np.testing.assert_allclose(res.cell["wcp"], wcp - floor - clearance, atol=1e-9)  # check measures the turned one
+    # and the optimiser's floor rows have angle entries here
+    r, _ = problem.evaluate(x, smoothing=1e-3)
+    J = problem.cell.rows(problem, r, x)[1].toarray()
+    assert np.abs(J[-problem.n_poses :, problem.layout.angle_slice]).max() > 1e-3
+
+
+@pytest.mark.parametrize("extra", [DESIGN, CELL])
+def test_design_keys_and_cell_limits_are_optimised_with_the_angles(make_job, extra):
+    """From C0 out of reach the optimiser finds a frame that holds the keys with the reported
+    angles, one motion; check agrees (verify) and its exact slacks hold."""
+    job = make_job("free", x=1000, extra=extra)
+    r = optimize_job(job)
+    assert r.feasible and r.verdict == "feasible", r.message
+    after = check(job, r.frame)
+    assert verify(job, after) and after.motion.continuous
+    problem = problem_from_job(job)
+    np.testing.assert_allclose(problem.pose_angles(r.x), after.tool_axis, atol=1e-12)
+    assert exact_status(problem, r.x)[0]
+    if extra is DESIGN:
+        assert after.wrist.min() >= np.sin(np.radians(15)) - 1e-9
+        assert np.degrees(after.elbow_bend).min() >= 10 - 1e-6
+    else:
+        assert all(np.min(v) >= -1e-9 for v in after.cell.values())
+
+
+def test_the_angle_rule_ranks_the_design_keys(make_job):
+    """min_wrist 54 deg at x = 450 mm: the best joint-margin angles leave the wrist at 53.9 deg
+    at two poses (q4 sits on its stop at every angle, so the joints tie and the reach margin
+    decides); ranked with the wrist's slack, the rule keeps every pose's wrist above 54 deg
+    with the joints in their limits, and check (and the exact verdict) pass."""
+    job = make_job("free", x=450, extra="  min_wrist: 54")
+    spec = ToolAxis.for_job(job)
+    assert spec.design == (0.0, 0.0, pytest.approx(np.radians(54)))
+    plain = dataclasses.replace(spec, design=(0.0, 0.0, 0.0))
+    T = check(job).tcp2base
+
+    def wrist_and_limits(s):
+        psi = s.best_angles(job.robot, job.configuration, T, job.tool)
+        q = kin.ik(job.robot, T @ rz(psi), job.tool).q[:, job.configuration]
+        wrist = np.degrees(np.arcsin(np.abs(np.sin(job.robot.theta_from_q(q)[:, 4]))))
+        return wrist, job.robot.within_limits(q)
+
+    w0, in0 = wrist_and_limits(plain)
+    w1, in1 = wrist_and_limits(spec)
+    assert in0.all() and (w0 < 54).sum() >= 2  # the premise: joint margins alone break min_wrist
+    assert in1.all() and w1.min() >= 54
+    res = check(job)
+    assert res.all_feasible and verify(job, res)
+    problem = problem_from_job(job)
+    assert exact_status(problem, problem.start())[0]
+
+
+# ---- a placement tolerance and the robust objective with the angles -----------------------------
+
+#: joint 4 over +-200 deg: on the tight robot q4 sits on its +-180 stop at every pose (the
+#: tool points down), so with one motion no frame error at all is held there
+WIDE4 = ([-180, -180, -180, -200, -180, -Q6], [180, 180, 180, 200, 180, Q6])
+
+
+@pytest.fixture
+def wide_job(write_file):
+    write_file("wide4.yaml", weiss_with_limits(*WIDE4))
+
+    def make(extra="", x=1000, name="wide.yaml"):
+        text = JOB.format(
+            operations="operations:\n  - {name: grasp, tool_axis: free}", tool=OFFSET_TOOL, x=x, extra=extra
+        ).replace("robot: tight.yaml", "robot: wide4.yaml")
+        return load_job(write_file(name, text))
+
+    return make
+
+
+def test_allowances_hold_the_angles_and_the_tolerant_rows_get_their_columns(wide_job):
+    """The allowances of a problem with angles are those of its frozen copy (the angles held,
+    the turned targets); the tolerant rows (tolerance and robust) against central differences
+    with the allowances fixed, frame and angle columns, and the robust t column."""
+    from cellplace.optimize.tolerance import TolerantMargins, allowances, uniform_delta
+
+    problem = problem_from_job(wide_job(extra="  reach_margin: 5\n  min_wrist: 5", x=450))
+    x = _point(problem, 13, (0.6, -0.1, 0.02))
+    delta = uniform_delta(2e-3)
+    a = allowances(problem, x, delta)
+    frozen, xf = problem.frozen(x)
+    b = allowances(frozen, xf, delta)
+    for name in ("q", "r", "gap", "sin5", "q2", "r2", "gap2", "sin52"):
+        np.testing.assert_allclose(getattr(a, name), getattr(b, name), atol=1e-12, err_msg=name)
+    # not the allowances of the unturned targets (the angles matter)
+    plain = dataclasses.replace(problem, tool_angles=None, motion=None)
+    assert np.abs(allowances(plain, x[:3], delta).q - a.q).max() > 1e-4
+    res, _ = problem.evaluate(x, smoothing=1e-3)
+    ref = res.q
+
+    def at(xx):
+        return problem.evaluate(xx, smoothing=1e-3, reference=ref)[0]
+
+    for rows, xx in ((TolerantMargins(a, 1.0), x), (TolerantMargins(a, 1.0, robust=True), np.r_[x, 1e-3])):
+        g, J = rows.values(problem, res, xx, epigraph=rows.robust)
+        fd = _fd_jacobian(lambda v: rows.values(problem, at(v[: problem.n_vars]), v, epigraph=rows.robust)[0], xx)
+        np.testing.assert_allclose(J.toarray(), fd, atol=1e-5)
+        assert (J.toarray()[:, problem.layout.angle_slice] != 0).sum(axis=1).max() == 1
+
+
+def test_a_requested_tolerance_is_held_with_the_angles(wide_job):
+    """optimize with a tolerance (+-1 mm, +-0.1 deg) and one motion: the result holds it by the
+    exact check at the corners and samples (the angles held at the result's), check agrees."""
+    from cellplace.optimize.tolerance import check_tolerance
+
+    job = wide_job(extra="  tolerance: {xyz: [1, 1, 1], abc: [0.1, 0.1, 0.1]}")
+    r = optimize_job(job)
+    assert r.feasible and r.tolerant, r.message
+    problem = problem_from_job(job)
+    assert check_tolerance(problem, r.x, job.optimize.tolerance, samples=256, seed=3).held
+    after = check(job, r.frame)
+    assert verify(job, after) and after.motion.continuous
+    np.testing.assert_allclose(problem.pose_angles(r.x), after.tool_axis, atol=1e-12)
+    # without the angles held the tolerance would not even be defined per pose: the frozen copy is checked
+    assert r.tolerance.held >= 1e-3 - 1e-6
+
+
+def test_the_robust_objective_runs_with_the_angles(wide_job, runner):
+    """objective robust: a feasible, one-motion result whose value is the held tolerance (exact
+    check, angles held), larger than the nearest result's; the CLI option too."""
+    job = wide_job()
+    near = optimize_job(job)
+    rob = optimize_job(job, objective="robust")
+    assert near.feasible and rob.feasible
+    assert rob.fun == pytest.approx(rob.tolerance.held) and rob.fun > near.tolerance.held
+    after = check(job, rob.frame)
+    assert verify(job, after) and after.motion.continuous
+    out = runner.invoke(cli, ["optimize", str(job.file), "--objective", "robust", "--no-timing", "--starts", "0"])
+    assert out.exit_code == 0, out.output
