@@ -511,14 +511,10 @@ def refuse_cell_options(cell, config=None, objective=None, search=None, export_f
     refuse_options(cell, config=config)
     if objective == "robust":
         raise InputError(cell.file, "(option --objective)", "the robust objective is not available for cells")
-    for name in SEARCH_OPTIONS:
-        if (search or {}).get(name) is not None:
-            raise InputError(
-                cell.file,
-                f"(option --{name})",
-                f"--{name} is not for a cell job: the cell optimiser runs from the cell's start frames only "
-                "(no global stage)",
-            )
+    if (search or {}).get("workers") is not None:  # --starts, --candidates, --seed: the cell's global stage
+        raise InputError(
+            cell.file, "(option --workers)", "--workers is not for a cell job: a cell's starts run in one process"
+        )
     if export_formats:
         raise InputError(cell.file, "(option --export)", "--export is not for a cell job yet (one station per file)")
     if update:
@@ -551,7 +547,9 @@ def optimize_cell_file(
     t0 = time.perf_counter() if t0 is None else t0
     path = cell.file if path is None else path
     refuse_cell_options(cell, config, objective, search, export_formats, update)
-    run = run_cell_optimize(cell, out_dir, solver, objective, plots, timing, stamp, want_document, progress)
+    run = run_cell_optimize(
+        cell, out_dir, solver, objective, plots, timing, stamp, want_document, progress, search=search
+    )
     outcome = outcome_from_cell_check(path, run.after, time.perf_counter() - t0, document=run.document)
     outcome.written = [str(p) for p in run.written]
     return outcome
@@ -572,14 +570,14 @@ class CellRun:
 
 def run_cell_optimize(
     cell, out_dir=None, solver=None, objective=None, plots=True, timing=True, stamp=None, want_document=False,
-    progress=None,
+    progress=None, search=None,
 ):  # fmt: skip
     """The one sequence of ``optimize`` for a cell (alone and in a batch): optimise, check at the
     start and at the optimum exactly, write ``out_dir`` (:func:`cellplace.cell.write_cell_files`),
     build the document (:func:`cellplace.documents.cell_optimize_record`) -> :class:`CellRun`."""
     from .cell import check_cell, check_result, optimize_cell_job, write_cell_files
 
-    out = optimize_cell_job(cell, solver=solver, objective=objective, progress=progress)
+    out = optimize_cell_job(cell, solver=solver, objective=objective, progress=progress, search=search)
     before = check_cell(cell)
     after = check_result(cell, out)  # the configurations it chose (auto), its tolerances
     written = []

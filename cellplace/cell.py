@@ -219,6 +219,10 @@ def cell_from_data(data, file="<job>", job_dir=None):
             rest.lines, rest.line = getattr(of.value, "lines", {}), getattr(of.value, "line", None)
             of = Field(rest, of.file, of.path, of.line)
     spec = read_optimize(of, **units)
+    if of.value is not None and of.has("search") and "workers" in (of["search"].value or {}):
+        raise of["search"]["workers"].error(
+            "not for a cell: its starts run in one process; expected starts, candidates and seed only"
+        )
     # the cell optimiser has no continuity rows yet: a cell's stations are judged per pose and
     # their motion breaks are reported as warnings (docs/job-files.md, cells)
     spec = dataclasses.replace(spec, continuity=False)
@@ -490,12 +494,15 @@ def cell_problem(cell, configurations=None):
     )
 
 
-def optimize_cell_job(cell, solver=None, objective=None, progress=None, tolerance=True):
-    """Optimise a cell: a :class:`~cellplace.optimize.cell.CellResult`; stations with
-    ``configuration: auto`` get theirs chosen (:func:`~cellplace.optimize.cell.optimize_cell_auto`).
-    With ``tolerance`` its ``tolerances`` hold per station the placement tolerance of the
-    result (:func:`station_tolerances`)."""
-    from .optimize.cell import optimize_cell, optimize_cell_auto
+def optimize_cell_job(cell, solver=None, objective=None, progress=None, tolerance=True, search=None):
+    """Optimise a cell: a :class:`~cellplace.optimize.cell.CellResult`, the best verified result
+    of the local method from the start frames and from the global stage's starts, with the
+    verdict and, if proved, the proof (:func:`~cellplace.optimize.cellsearch.optimize_cell_global`);
+    stations with ``configuration: auto`` get theirs chosen (every combination searched).
+    ``search``: the search options given on the command line (``{"starts": 8, ...}``, None
+    or missing = the cell's ``optimize: search:``). With ``tolerance`` its ``tolerances``
+    hold per station the placement tolerance of the result (:func:`station_tolerances`)."""
+    from .optimize.cellsearch import optimize_cell_global
 
     spec = cell.optimize
     problem = cell_problem(cell)
@@ -506,19 +513,29 @@ def optimize_cell_job(cell, solver=None, objective=None, progress=None, toleranc
             "nothing to optimise: the base and every station are fixed; give some variables, "
             "or run 'cellplace check' on the cell",
         )
-    kw = {
-        "solver": solver or spec.solver,
-        "objective": objective or spec.objective,
-        "maxiter": spec.max_iterations,
-        "progress": progress,
-    }
-    if any(s.auto for s in cell.stations):
-        out = optimize_cell_auto(problem, [s.auto for s in cell.stations], **kw)
-    else:
-        out = optimize_cell(problem, **kw)
+    given = {k: v for k, v in (search or {}).items() if v is not None and k != "workers"}
+    out = optimize_cell_global(
+        problem,
+        solver=solver or spec.solver,
+        objective=objective or spec.objective,
+        maxiter=spec.max_iterations,
+        progress=progress,
+        budget=dataclasses.replace(spec.search, **given),
+        auto=[s.auto for s in cell.stations],
+        labels=[station_labels(s.job) for s in cell.stations],
+    )
     if tolerance:
         out.tolerances = station_tolerances(cell, out.base2world, out.station2world, out.configurations)
     return out
+
+
+def station_labels(job):
+    """The names of a station's poses (``(k,l)`` and the operation when there are several), as
+    the proofs of a job name them."""
+    labels = [f"({k},{m})" for k, m in job.index]
+    if len(job.operation_names) > 1:
+        labels = [f"{lab} {job.operation_names[o]}" for lab, o in zip(labels, job.operation, strict=True)]
+    return labels
 
 
 def station_job(cell, i, base2world, station2world, configuration=None):

@@ -30,6 +30,7 @@ from .units import MM, MM2, m_to_mm, rad_to_deg
 
 __all__ = [
     "cell_optimize_record",
+    "cell_search_record",
     "cell_verdict_of",
     "cell_verdict_text",
     "check_document",
@@ -662,13 +663,21 @@ def optimize_document(job, result, after, configurations=None, checks=None, timi
 def cell_verdict_of(out, after):
     """``(verdict, starts)`` of a cell's optimisation after the exact check ``after`` (a
     :class:`~cellplace.cell.CellCheck`): ``feasible`` only if every station is verified by the
-    exact check; else ``not_found`` (the cell optimiser has no proof of infeasibility)."""
+    exact check; ``proved_infeasible`` only with the result's proof
+    (:func:`cellplace.optimize.cellsearch.prove_cell`); else ``not_found``. ``starts``: the
+    local runs made (over every combination of configurations tried)."""
     starts = int(getattr(out.result, "starts", 1) or 1)
-    return ("feasible" if after.feasible else "not_found"), starts
+    if after.feasible:
+        return "feasible", starts
+    if getattr(out.result, "verdict", None) == "proved_infeasible" and getattr(out.result, "proof", None):
+        return "proved_infeasible", starts
+    return "not_found", starts
 
 
 def cell_verdict_text(out, after):
-    """The one-line verdict of a cell's ``optimize`` (report.md, JSON ``summary``)."""
+    """The one-line verdict of a cell's ``optimize`` (terminal, report.md, JSON ``summary``), as a
+    job's (:func:`verdict_text`): ``feasible placement found from N starts: …`` / ``no feasible
+    frame exists: <proof>`` / ``no feasible frame found from N starts; best: …``."""
     verdict, starts = cell_verdict_of(out, after)
     runs = f"{starts} start{'s' if starts != 1 else ''}"
     if verdict == "feasible":
@@ -676,6 +685,8 @@ def cell_verdict_text(out, after):
             f"feasible placement found from {runs}: robot base {_frame_short(out.base2world)}, "
             f"{after.n}/{after.n} poses feasible in {len(after.results)} stations"
         )
+    if verdict == "proved_infeasible":
+        return f"no feasible frame exists: {out.result.proof}"
     cell = after.cell
     bad = [
         f"{cell.stations[i].name} {after.results[i].n - after.results[i].n_feasible}/{after.results[i].n}"
@@ -684,10 +695,49 @@ def cell_verdict_text(out, after):
     ]
     failing = after.n - after.n_feasible
     return (
-        f"no feasible placement found from {runs} (not a proof that none exists); best: robot base "
+        f"no feasible frame found from {runs}; best: robot base "
         f"{_frame_short(out.base2world)} with {failing} pose{'s' if failing != 1 else ''} failing "
         f"(stations not verified: {', '.join(bad)})"
     )
+
+
+def cell_search_record(out):
+    """The cell's global stage record in file units (mm, deg), or None (a run without it):
+    the budget, ``skipped``, ``chosen``, ``certificate`` (the proof's record or None) and per
+    run its start (``start_variables``: the stacked variables by name, mm and deg), score,
+    feasibility, failing poses, distance, objective value, status, message, iterations."""
+    rec = getattr(out.result, "search", None)
+    if not rec:
+        return None
+    names = rec.get("variables", [])
+
+    def named(x):
+        return {
+            n: round(float(m_to_mm(v)) if n.rsplit(".", 1)[-1] in "xyz" else float(rad_to_deg(v)), 6)
+            for n, v in zip(names, x)
+        }
+
+    runs = [
+        {
+            "start": r["start"],
+            "from_c0": r["from_c0"],
+            "start_variables": named(r["x"]),
+            "score": r["score"],
+            "feasible": r["feasible"],
+            "failing": r["failing"],
+            "distance_to_initial_mm": round(float(m_to_mm(r["distance"])), 6),
+            "objective_value": r["fun"],
+            "status": r["status"],
+            "message": r["message"],
+            "iterations": r["nit"],
+            "evaluations": r["nfev"],
+        }
+        for r in rec["runs"]
+    ]
+    doc = {k: rec[k] for k in ("candidates", "starts_requested", "seed", "skipped", "chosen")}
+    doc["certificate"] = rec.get("certificate")
+    doc["runs"] = runs  # their seconds, the global stage's and the proof's: under "timing"
+    return doc
 
 
 def cell_optimize_record(cell, out, before, after, timing=True):
@@ -700,9 +750,18 @@ def cell_optimize_record(cell, out, before, after, timing=True):
 
     doc = cell_optimize_document(cell, out, before, after)
     verdict, starts = cell_verdict_of(out, after)
-    doc.update({"verdict": verdict, "starts": starts, "summary": cell_verdict_text(out, after)})
+    proof = out.result.proof if verdict == "proved_infeasible" else None
+    doc.update({"verdict": verdict, "starts": starts, "proof": proof, "summary": cell_verdict_text(out, after)})
+    doc["search"] = to_jsonable(cell_search_record(out))
     seconds = doc.pop("seconds", None)
     if timing:
         doc["seconds"] = seconds
         doc["timing"] = {"seconds": seconds}
+        rec = getattr(out.result, "search", None)
+        if rec:  # the global stage's own time, the proof's and each local run's
+            doc["timing"]["search"] = {
+                "global_seconds": rec.get("global_seconds"),
+                "proof_seconds": rec.get("proof_seconds"),
+                "runs": [r.get("seconds") for r in rec["runs"]],
+            }
     return doc

@@ -417,8 +417,8 @@ def _xyzabc_md(frame, dx=3, da=4):
 
 def cell_report_markdown(cell, out, before, after, plot_files=(), timing=True):
     """The text of a cell's ``report.md`` (Markdown): the verdict (``feasible`` by the exact
-    check of every station; otherwise "not found", never "infeasible": the cell optimiser has no
-    proof), the robot base, one row per station (verdict, poses, configuration, worst margin,
+    check of every station; "no feasible frame exists" only with the proof of
+    :func:`cellplace.optimize.cellsearch.prove_cell`; otherwise "not found"), the robot base, one row per station (verdict, poses, configuration, worst margin,
     frame in mm and deg), the solver, the failing poses with their reasons per station. The
     solver's seconds are one ``timing`` row, left out with ``timing=False`` (``--no-timing``).
     ``out`` a :class:`~cellplace.optimize.cell.CellResult`; ``before`` / ``after`` the
@@ -430,7 +430,8 @@ def cell_report_markdown(cell, out, before, after, plot_files=(), timing=True):
     verdict_key, starts = cell_verdict_of(out, after)
     verdict = {
         "feasible": "**feasible**",
-        "not_found": f"**no feasible placement found** from {starts} start{'s' if starts != 1 else ''} "
+        "proved_infeasible": "**no feasible frame exists** (proved)",
+        "not_found": f"**no feasible frame found** from {starts} start{'s' if starts != 1 else ''} "
         "(not a proof that none exists)",
     }[verdict_key]
     names = [cell.stations[i].name for i in cell.visit]

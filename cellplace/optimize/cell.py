@@ -511,13 +511,19 @@ class CellResult:
     tolerances: list = dataclasses.field(default_factory=list)
 
 
-def optimize_cell(problem: CellProblem, solver="slsqp", objective="nearest", maxiter=200, progress=None) -> CellResult:
+def optimize_cell(
+    problem: CellProblem, solver="slsqp", objective="nearest", maxiter=200, progress=None, x0=None
+) -> CellResult:
     """The phases of :func:`~cellplace.optimize.core.optimize` (feasibility, then
-    ``objective``) over every station's poses at once; the placement tolerance is not
-    reported for cells (``robust`` is refused)."""
+    ``objective``) over every station's poses at once, from ``x0`` (the stacked variables;
+    default the start frames; ``nearest`` still measures from the start frames); the placement
+    tolerance is not reported for cells (``robust`` is refused). Several starts:
+    :func:`cellplace.optimize.cellsearch.optimize_cell_global`."""
     if objective == "robust":
         raise ValueError("the robust objective is not available for cells")
     kw = {"solver": solver, "objective": objective, "maxiter": maxiter, "progress": progress, "report_tolerance": False}
+    if x0 is not None:
+        kw["x0"] = np.asarray(x0, dtype=float)
     lim = problem.limits
     if lim is not None and lim.has_design:
         # a continuation, as the single-station fixed-point loop's: the design keys' rows
@@ -719,7 +725,14 @@ def _cell_rank(out):
 
 
 def optimize_cell_auto(
-    problem: CellProblem, auto, solver="slsqp", objective="nearest", maxiter=200, progress=None, max_combinations=None
+    problem: CellProblem,
+    auto,
+    solver="slsqp",
+    objective="nearest",
+    maxiter=200,
+    progress=None,
+    max_combinations=None,
+    local=None,
 ) -> CellResult:
     """``configuration: auto`` for the stations with ``auto[i]``: each station's eight
     configurations screened alone (:meth:`CellProblem.solo`, the feasibility phases, the
@@ -731,7 +744,9 @@ def optimize_cell_auto(
     configuration, one pass over the auto stations (stacking order) trying each of its
     plausible configurations with the others held, a change kept when the whole cell
     ranks better (:func:`~cellplace.optimize.multistart.rank`: feasible first, then the
-    objective, then the worst margin; ties: the earlier combination). Deterministic."""
+    objective, then the worst margin; ties: the earlier combination). Deterministic.
+    ``local(problem, solver, objective, maxiter, progress)`` optimises one combination
+    (default :func:`optimize_cell`; the global stage passes its own)."""
     import itertools
 
     limit = MAX_COMBINATIONS if max_combinations is None else int(max_combinations)
@@ -755,9 +770,10 @@ def optimize_cell_auto(
         ok = [c for c in order if rows[c][0]]
         plausible.append(ok if ok else order[:1])
     tried = []
+    local = optimize_cell if local is None else local
 
     def run(configs):
-        out = optimize_cell(problem.with_configurations(configs), solver, objective, maxiter, progress)
+        out = local(problem.with_configurations(configs), solver, objective, maxiter, progress)
         tried.append((tuple(configs), bool(out.feasible), _cell_rank(out)))
         return out
 

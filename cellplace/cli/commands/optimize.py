@@ -131,8 +131,8 @@ def command(
     Several JOB files or folders run on --jobs processes and print one summary
     table; with --out each job writes DIR/<its path below the jobs' common folder>/.
     Each job runs as it would alone, with the same options (--export into its
-    subfolder, --update its own file). A cell job (stations:) is one job; it takes no
-    --starts, --candidates, --seed, --workers, --export or --update. The exit code is
+    subfolder, --update its own file). A cell job (stations:) is one job, searched the same
+    way (--starts, --candidates, --seed); it takes no --workers, --export or --update. The exit code is
     the worst of the jobs (2 > 1 > 0).
 
     --update rewrites only the frame's numbers in JOB (a one-line diff), and only when
@@ -249,8 +249,9 @@ def _optimize_cell(
         make_out_dir(out_dir)
     with render.Progress(render.stderr_is_terminal() and not quiet) as progress:
         run = run_cell_optimize(
-            cell, out_dir, solver, objective, plots, timing, stamp, want_document=as_json, progress=progress.callback
-        )
+            cell, out_dir, solver, objective, plots, timing, stamp, want_document=as_json, progress=progress.callback,
+            search=search,
+        )  # fmt: skip
     out, before, after, written = run.out, run.before, run.after, run.written
     if report is not None:  # --junit / --annotations
         report(after)
@@ -277,6 +278,9 @@ def _optimize_cell(
             fg="green" if after.feasible else "red",
             bold=True,
         )
+        from ...documents import cell_verdict_text
+
+        click.secho(f"verdict: {cell_verdict_text(out, after)}", fg="green" if after.feasible else "red")
         scale = m_to_mm(cell.optimize.angle_scale)
         click.echo(
             f"solver: {r.solver}, {r.nit} iterations, {r.nfev} evaluations"

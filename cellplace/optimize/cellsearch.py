@@ -1,0 +1,704 @@
+"""A cell is searched the same way as a job: the global stage, several starts, the proofs.
+
+:func:`optimize_cell_global` is what ``cellplace optimize CELL`` runs (issue 11), the cell's
+counterpart of :func:`cellplace.optimize.multistart.optimize_global`:
+
+1. the cell's local method (:func:`~cellplace.optimize.cell.optimize_cell`: the feasibility
+   phases, the objective's phase, the design keys' continuation and the tolerance stage)
+   from the start frames;
+2. unless nothing can beat it (``nearest`` feasible at the start frames themselves, distance
+   0; ``feasibility`` and a feasible layout) or the budget says ``starts: 0``: the global
+   stage over the stacked variables ``[base | station 0 | ...]`` (:class:`CellLayout`):
+   :func:`cell_design` (``candidates`` layouts, a scrambled Sobol design of seed ``seed``
+   over the bounds of the base and of every free station; where a position has no bounds,
+   the robot's reach shell, as :func:`cellplace.search.candidate_design` does),
+   :func:`score_cells` (exact, every station's poses in its own configuration, vectorised
+   over candidates x poses), the best distinct starts (:func:`cellplace.search.select_starts`),
+   a compass-search polish (:func:`cellplace.search.polish`) and the local method from each;
+3. the best verified result by :func:`~cellplace.optimize.multistart.rank` (feasible first,
+   then the objective, then the worst margin, then the earlier start);
+4. no start feasible: :func:`prove_cell` tries to prove that no layout the variables and
+   bounds allow is feasible (verdict ``proved_infeasible`` with the proof's text), else the
+   verdict is ``not_found`` ("no feasible frame found from N starts": proves nothing).
+
+``configuration: auto`` (:func:`~cellplace.optimize.cell.optimize_cell_auto`): every
+combination of configurations tried gets steps 1-3; the proof must hold for every
+configuration an auto station may take (all eight).
+
+The score of a candidate layout (m^2 + rad^2, 0 = every pose reachable, within the joint
+limits less the margins and every cell constraint kept)::
+
+    sum over stations, poses (v^2 + lateral^2 + sum_j viol_j^2)  +  sum (negative cell slacks)^2
+
+with ``viol`` :func:`cellplace.search.limit_violation` (wrap-aware, the optimiser's margins)
+and the slacks of :meth:`~cellplace.optimize.keepout.StationLimits.exact` (table, keep-out,
+floor, design keys, station gap). Every reduction that decides a result is a sum along one
+candidate's poses, so a score does not depend on how candidates are blocked; the whole call
+runs on one BLAS thread (:func:`~cellplace.optimize.threads.one_blas_thread`), so the result
+is the same for any BLAS thread count. The starts run in this process (no pool for cells).
+
+Proofs (:func:`prove_cell`, sound: only necessary conditions of the exact check, with the
+rounding the certificates concede, :mod:`cellplace.certificates`):
+
+* a station none of whose allowed configurations lets joint 3 within its limits at any reach
+  (kind ``configuration``; holds for every frame);
+* **rigid groups** (kind ``enclosing-ball``): stations whose poses keep their relative
+  positions whatever the variables (the stations fixed in the world, or a free station with
+  those ``relative_to`` it) move rigidly relative to the robot base, whether the base moves
+  or not; every wrist centre (WCP) the robot reaches in configuration ``s`` lies within
+  ``R_s`` of the shoulder-height point on axis 1 (:class:`cellplace.certificates.Shell`), so
+  if the WCPs of a group cannot all lie in a ball of radius ``max R_s`` (over the group's
+  allowed configurations), no layout works. A single station is its own group (its own
+  ``R_s``). Independent of where anything is;
+* with a **fixed base** only (nothing moves the base, so the station's frame relative to the
+  base is the only freedom): each station's own branch and bound over its frame's
+  variables and bounds (:func:`cellplace.certificates.prove_infeasible`, kind
+  ``bound-box``), or, for a station that nothing moves, the certificates' tests at its one
+  frame. With a free base no frame-dependent certificate is used.
+
+SI units (m, rad); no I/O.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+
+import numpy as np
+
+from .. import search as gs
+from .. import transforms as tf
+from ..job import SearchSpec
+from .cell import CellResult, optimize_cell, optimize_cell_auto
+from .multistart import PROOF_CELLS, SAME_START, rank
+from .threads import one_blas_thread
+
+__all__ = [
+    "CellCertificate",
+    "SCREEN_POSES",
+    "POLISH_POSES",
+    "cell_design",
+    "cell_starts",
+    "optimize_cell_global",
+    "prove_cell",
+    "score_cells",
+]
+
+#: poses (over all stations) every candidate is first scored on: a spread subset of each
+#: station's WCPs, at least one per station (the best candidates are then re-scored on all)
+SCREEN_POSES = 12
+#: poses (over all stations) the polish scores on; the polished starts are re-scored on all
+POLISH_POSES = 24
+#: candidate layouts x poses per batched exact transform (bounded memory, ~1 kB per pose)
+BLOCK_POSES = 8192
+
+
+# ----------------------------------------------------------------------------------------
+# scoring
+
+
+def _slack_penalty(slacks, m):
+    """``(m,)``: the sum of squared negative cell slacks (m, rad) per candidate."""
+    out = np.zeros(m)
+    if slacks is None:
+        return out
+    for key in ("table", "keepout", "elbow", "wcp", "design"):
+        for s in slacks.get(key) or ():
+            if s is None:
+                continue
+            neg = np.minimum(np.asarray(s, dtype=float).reshape(m, -1), 0.0)
+            out += np.sum(neg * neg, axis=1)
+    for _pair, s in sorted((slacks.get("separation") or {}).items()):
+        neg = np.minimum(np.asarray(s, dtype=float).reshape(m), 0.0)
+        out += neg * neg
+    return out
+
+
+def score_cells(problem, X, margins=None, block_poses=BLOCK_POSES) -> np.ndarray:
+    """Score ``(M,)`` of candidate layouts ``X`` ``(M, k)`` (the stacked variables) of a
+    :class:`~cellplace.optimize.cell.CellProblem`: every station's poses by the exact
+    (unsmoothed) virtual transform in its own configuration (``tool_axis`` stations with q6
+    turned as in the exact check), ``v^2 + lateral^2`` plus the squared
+    :func:`~cellplace.search.limit_violation` beyond ``margins`` (default the optimiser's,
+    :meth:`CellProblem.joint_margins`), plus the squared negative cell slacks. 0: every
+    pose feasible (with the margins) and every cell constraint kept. Candidates are solved
+    in blocks of about ``block_poses`` poses; a candidate's score does not depend on the
+    blocking."""
+    X = np.atleast_2d(np.asarray(X, dtype=float))
+    M = X.shape[0]
+    out = np.zeros(M)
+    if M == 0:
+        return out
+    r = problem.robot
+    margins = problem.joint_margins() if margins is None else np.broadcast_to(np.asarray(margins, float), (6,))
+    per = max(1, int(block_poses) // max(problem.n_poses, 1))
+    for a in range(0, M, per):
+        Xb = X[a : a + per]
+        m = Xb.shape[0]
+        _, (results, slacks) = problem._exact_many(Xb)
+        for res in results:  # stations in stacking order: a fixed order of the additions
+            if res is None:
+                continue
+            viol = gs.limit_violation(res.q, r.lower, r.upper, margins)
+            per_pose = res.v * res.v + res.lateral * res.lateral + np.sum(viol * viol, axis=-1)
+            out[a : a + m] += np.sum(per_pose.reshape(m, -1), axis=1)
+        out[a : a + m] += _slack_penalty(slacks, m)
+    return out
+
+
+def _pose_subset(problem, count):
+    """The problem with each station's poses cut to a spread subset (about ``count`` poses in
+    all, at least one per station; :func:`cellplace.search.spread_subset` of its WCPs), the
+    same variables and constraints; the problem itself when it has no more poses than that."""
+    if problem.n_poses <= count:
+        return problem
+    n = problem.n_poses
+    specs = []
+    for st in problem.stations:
+        ni = st.slot2station.shape[0]
+        if ni == 0:
+            specs.append(st)
+            continue
+        want = max(1, int(round(count * ni / n)))
+        pick = gs.spread_subset(_wcps(problem, st.slot2station), want)
+        specs.append(dataclasses.replace(st, slot2station=st.slot2station[pick]))
+    return problem._rebuilt(specs, problem.limits)
+
+
+def _wcps(problem, slot2station):
+    """``(N, 3)`` WCPs of TCP targets ``slot2station`` in the station's frame."""
+    flange = np.asarray(slot2station, dtype=float) @ tf.invert(problem.tool)
+    return (flange @ problem.robot.geometry.B6_inv)[:, :3, 3]
+
+
+# ----------------------------------------------------------------------------------------
+# the candidate design
+
+
+def _angle_columns(problem):
+    """``(k,)`` per stacked variable 3 for an angle, 0 for a length (the ``var`` convention of
+    :func:`cellplace.search.weighted_delta`: only ``>= 3`` matters)."""
+    return [3 if j >= 3 else 0 for b in problem.layout.blocks for j in b.free]
+
+
+def _anchor(problem):
+    """``(point (3,) world, configuration)``: the centroid WCP (the pose nearest the mean) of
+    the stations that nothing moves in the world, at their start frames, or None if every
+    station moves."""
+    frames = problem.layout.block_frames(problem.start())
+    pts, conf = [], None
+    for i, st in enumerate(problem.stations):
+        if any(problem.layout.blocks[b].size for b in problem.layout.chains[i]) or st.slot2station.shape[0] == 0:
+            continue
+        S = problem.layout.station_frame(frames, i)
+        w = _wcps(problem, st.slot2station) @ S[:3, :3].T + S[:3, 3]
+        pts.append(w)
+        conf = st.configuration if conf is None else conf
+    if not pts:
+        return None
+    P = np.concatenate(pts)
+    return P[int(np.argmin(np.sum((P - P.mean(axis=0)) ** 2, axis=1)))], int(conf)
+
+
+def _shell_points(robot, configuration, U):
+    """WCPs ``(M, 3)`` in the base frame from three design columns ``U`` ``(M, 3)`` in [0, 1):
+    the distance from the shoulder in the workspace shell (5 % padding each side), the
+    elevation and the azimuth (as :func:`cellplace.search.candidate_design`)."""
+    g = robot.geometry
+    r_in, r_out = gs.shell_radii(robot)
+    pad = 0.05 * (r_out - r_in)
+    r = r_in + pad + U[:, 0] * (r_out - r_in - 2 * pad)
+    elev = (U[:, 1] - 0.5) * np.pi
+    azim = (2 * U[:, 2] - 1) * np.pi
+    srho = float(gs._branch_signs(g)[0][int(configuration) & 1])
+    rho = np.maximum(r * np.cos(elev) + srho * g.a1, 0.0)
+    z = g.d1 + r * np.sin(elev)
+    R_axis = np.hypot(rho, g.e)
+    return np.stack([R_axis * np.cos(azim), R_axis * np.sin(azim), z], axis=-1)
+
+
+def cell_design(problem, n_candidates=gs.DEFAULT_CANDIDATES, seed=0, tilt_range=gs.TILT_RANGE) -> np.ndarray:
+    """Candidate layouts ``(M, k)`` (the stacked variables), the start first.
+
+    One scrambled Sobol sequence of seed ``seed`` over the columns of every block with free
+    variables (the base first, then the stations in stacking order; per block position,
+    yaw, tilts), each free variable:
+
+    * bounded: uniform over its bounds;
+    * an unbounded angle: yaw ``a0 + [-pi, pi)``, tilts within ``tilt_range`` of the start;
+    * an unbounded position of a station: three columns place the station's centroid WCP in
+      the robot's reach shell around the candidate's base (distance from the shoulder,
+      elevation, azimuth; :func:`cellplace.search.candidate_design`'s shell design); of the
+      base: the same shell, seen from the stations fixed in the world (their centroid WCP
+      in the candidate base's shell); without such stations the base keeps its start
+      position there. Bounded positions of the block are clipped into their bounds.
+
+    The design is clipped into the layout's bounds. Deterministic for a given ``seed``."""
+    layout = problem.layout
+    n_candidates = max(1, int(n_candidates))
+    start = problem.start()
+    count = n_candidates - 1
+    plans, ncol = [], 0
+    for block in layout.blocks:
+        if block.size == 0:
+            plans.append(None)
+            continue
+        finite = np.isfinite(block.bounds).all(axis=1)
+        pos = [i for i in range(block.size) if block.free[i] < 3]
+        ang = [i for i in range(block.size) if block.free[i] >= 3]
+        shell = any(not finite[i] for i in pos)
+        cols = (3 if shell else len([i for i in pos if finite[i]])) + len(ang)
+        plans.append((ncol, finite, pos, ang, shell))
+        ncol += cols
+    U = gs._sobol(ncol, count, seed)
+    P = [np.tile(b.p0, (U.shape[0], 1)) for b in layout.blocks]  # (count, 6) per block
+    for bi, block in enumerate(layout.blocks):
+        plan = plans[bi]
+        if plan is None:
+            continue
+        col, finite, pos, ang, shell = plan
+        col += 3 if shell else 0
+        for i in ang:  # angles first: a shell placement needs the block's rotation
+            u, j = U[:, col], block.free[i]
+            col += 1
+            if finite[i]:
+                P[bi][:, j] = block.bounds[i, 0] + u * (block.bounds[i, 1] - block.bounds[i, 0])
+            elif j == 3:
+                P[bi][:, j] = block.p0[j] + (2 * u - 1) * np.pi
+            else:
+                P[bi][:, j] = block.p0[j] + (2 * u - 1) * tilt_range
+        if not shell:
+            for i in pos:
+                if finite[i]:
+                    P[bi][:, block.free[i]] = block.bounds[i, 0] + U[:, col] * (block.bounds[i, 1] - block.bounds[i, 0])
+                    col += 1
+    # shell placements: the base from the world-fixed stations, then each station from its base
+    for bi, block in enumerate(layout.blocks):
+        plan = plans[bi]
+        if plan is None or not plan[4]:
+            continue
+        c0, finite, pos, _, _ = plan
+        Us = U[:, c0 : c0 + 3]
+        R = gs.box_frames(P[bi])[:, :3, :3]
+        if bi == 0:
+            anchor = _anchor(problem)
+            if anchor is None:
+                continue  # every station moves with the base's free position: keep the start's
+            point, conf = anchor
+            wcp_base = _shell_points(problem.robot, conf, Us)
+            t = point[None] - np.einsum("mij,mj->mi", R, wcp_base)  # base origin: point = t + R wcp_base
+        else:
+            i = bi - 1
+            st = problem.stations[i]
+            if layout.chains[i] != [bi] or st.slot2station.shape[0] == 0:
+                continue  # (a free block is always a root station's; kept for safety)
+            W = _wcps(problem, st.slot2station)
+            centroid = W[int(np.argmin(np.sum((W - W.mean(axis=0)) ** 2, axis=1)))]
+            B = gs.box_frames(P[0])
+            wcp_base = _shell_points(problem.robot, st.configuration, Us)
+            wcp_world = np.einsum("mij,mj->mi", B[:, :3, :3], wcp_base) + B[:, :3, 3]
+            t = wcp_world - np.einsum("mij,j->mi", R, centroid)
+        for i in pos:
+            j = block.free[i]
+            P[bi][:, j] = t[:, j] if not finite[i] else np.clip(t[:, j], block.bounds[i, 0], block.bounds[i, 1])
+    X = np.hstack([P[bi][:, list(b.free)] for bi, b in enumerate(layout.blocks)]).reshape(U.shape[0], -1)
+    X = np.clip(X, layout.bounds[:, 0], layout.bounds[:, 1])
+    return np.vstack([start[None], X])
+
+
+# ----------------------------------------------------------------------------------------
+# the stage
+
+
+def cell_starts(problem, budget: SearchSpec, screen_poses=SCREEN_POSES, polish_poses=POLISH_POSES):
+    """The global stage of a cell: starts ``(S, k)`` and their scores ``(S,)`` (0 = every pose
+    and constraint kept there), best first, without the start frames' own layout.
+
+    As :func:`cellplace.search.global_starts`: the design (:func:`cell_design`), all scored
+    on a spread subset of about ``screen_poses`` poses (:func:`score_cells`), the best
+    ``RESCORE_PER_START * starts`` (and the start) re-scored on every pose, distinct basins
+    (:func:`cellplace.search.select_starts`, equal scores: nearer the start first), a
+    compass-search polish of the score on about ``polish_poses`` poses when some start
+    scores above 0 (a start whose full score got worse is put back), starts that met merged.
+    Deterministic for a given ``budget.seed``."""
+    k = problem.n_vars
+    if budget.starts <= 0 or k == 0:
+        return np.zeros((0, k)), np.zeros(0)
+    var = _angle_columns(problem)
+    scale = problem.angle_scale
+    x0 = problem.start()
+    X = cell_design(problem, budget.candidates, budget.seed)
+    dist = np.sqrt(np.sum(gs.weighted_delta(X, x0, var, scale) ** 2, axis=1))
+    coarse = score_cells(_pose_subset(problem, screen_poses), X)
+    keep = np.lexsort((dist, coarse))[: max(budget.starts, gs.RESCORE_PER_START * budget.starts)]
+    keep = np.union1d(keep, [0])  # the start always competes on every pose
+    Xk, dk = X[keep], dist[keep]
+    fine = score_cells(problem, Xk)
+    pick = gs.select_starts(Xk, fine, var, scale, budget.starts, gs.MIN_DISTANCE, tiebreak=dk)
+    starts, scores = Xk[pick], fine[pick]
+    if np.any(scores > 0):  # nothing to polish at score 0
+        sub = _pose_subset(problem, polish_poses)
+
+        def pscore(Y):
+            return score_cells(sub, Y)
+
+        moved, _ = gs.polish(pscore, starts, pscore(starts), var, problem.layout.bounds, scale)
+        moved_scores = score_cells(problem, moved)
+        back = moved_scores > scores
+        starts = np.where(back[:, None], starts, moved)
+        scores = np.where(back, scores, moved_scores)
+        d = np.sqrt(np.sum(gs.weighted_delta(starts, x0, var, scale) ** 2, axis=1))
+        pick = gs.select_starts(starts, scores, var, scale, budget.starts, gs.MIN_DISTANCE, tiebreak=d)
+        starts, scores = starts[pick], scores[pick]
+    d = np.sqrt(np.sum(((starts - x0) * problem.weights) ** 2, axis=1))
+    keep = d > SAME_START
+    return starts[keep], scores[keep]
+
+
+def _skip_reason(first, objective, budget):
+    if budget.starts <= 0:
+        return "starts: 0 (the local method from the start frames only)"
+    r = first.result
+    if objective == "nearest" and first.feasible and r.distance <= SAME_START and r.tolerant is not False:
+        return "the start frames are feasible: no layout is nearer"
+    if objective == "feasibility" and first.feasible:
+        return "a feasible layout from the start frames (objective feasibility)"
+    return None
+
+
+def _labelled(progress, i, n):
+    if progress is None:
+        return None
+    return lambda phase, it, val: progress(f"start {i}/{n} {phase}", it, val)
+
+
+def _search(problem, solver, objective, maxiter, progress, budget):
+    """Steps 1-3 of the module docstring for one combination of configurations -> the best
+    :class:`CellResult`, its ``result`` carrying ``starts`` and the ``search`` record."""
+    t0 = time.perf_counter()
+    first = optimize_cell(problem, solver, objective, maxiter, progress)
+    runs, starts, scores = [first], [problem.start()], [None]
+    skipped = _skip_reason(first, objective, budget)
+    t_stage = 0.0
+    if skipped is None:
+        ts = time.perf_counter()
+        X, sc = cell_starts(problem, budget)
+        t_stage = time.perf_counter() - ts
+        for i, x in enumerate(X, start=1):
+            runs.append(optimize_cell(problem, solver, objective, maxiter, _labelled(progress, i, len(X)), x0=x))
+        starts += list(X)
+        scores += [float(s) for s in sc]
+    best_i = min(range(len(runs)), key=lambda i: (rank(runs[i].result), i))
+    best = runs[best_i]
+    record = {
+        "candidates": int(budget.candidates),
+        "starts_requested": int(budget.starts),
+        "seed": int(budget.seed),
+        "workers": 1,
+        "global_seconds": float(t_stage),
+        "skipped": skipped,
+        "chosen": int(best_i),
+        "variables": list(problem.layout.names),
+        "runs": [
+            {
+                "start": i,
+                "from_c0": i == 0,
+                "x": [float(v) for v in starts[i]],
+                "score": scores[i],
+                "feasible": bool(o.feasible),
+                "failing": int(o.result.failing),
+                "distance": float(o.result.distance),
+                "fun": float(o.result.fun),
+                "status": int(o.result.status),
+                "message": o.result.message,
+                "nit": int(o.result.nit),
+                "nfev": int(o.result.nfev),
+                "seconds": float(o.result.seconds),
+            }
+            for i, o in enumerate(runs)
+        ],
+    }
+    best.result = dataclasses.replace(
+        best.result,
+        seconds=time.perf_counter() - t0,
+        starts=len(runs),
+        verdict="feasible" if best.feasible else "not_found",
+        proof=None,
+        search=record,
+    )
+    return best
+
+
+def optimize_cell_global(
+    problem,
+    solver="slsqp",
+    objective="nearest",
+    maxiter=200,
+    progress=None,
+    budget=None,
+    auto=None,
+    labels=None,
+) -> CellResult:
+    """The cell's local method from the start frames and from the global stage's starts; the
+    best verified result (module docstring). ``budget`` a :class:`cellplace.job.SearchSpec`
+    (default 4 starts, 2048 candidates, seed 0; ``workers`` is not used: the starts run in
+    this process); ``auto`` per station (stacking order) whether its configuration is chosen
+    (:func:`~cellplace.optimize.cell.optimize_cell_auto`, every combination searched);
+    ``labels`` per station its poses' names for the proof's text.
+
+    The returned :class:`CellResult`'s ``result`` has ``starts`` (local runs made, over every
+    combination of configurations tried), ``seconds`` (the whole call), ``verdict``
+    (``feasible`` / ``proved_infeasible`` / ``not_found``), ``proof`` (the text, with
+    ``proved_infeasible`` only) and ``search`` (the chosen combination's record: budget, the
+    global stage's seconds, why it was skipped, the chosen run, one entry per run (SI);
+    ``certificate`` the proof's record and ``proof_seconds`` when a proof was tried)."""
+    budget = SearchSpec() if budget is None else budget
+    with one_blas_thread():  # (its first use imports scipy: before the clock starts)
+        t0 = time.perf_counter()
+        total = [0]
+
+        def local(p, solver_, objective_, maxiter_, progress_):
+            out = _search(p, solver_, objective_, maxiter_, progress_, budget)
+            total[0] += out.result.starts
+            return out
+
+        if auto is not None and any(auto):
+            best = optimize_cell_auto(problem, auto, solver, objective, maxiter, progress, local=local)
+        else:
+            best = local(problem, solver, objective, maxiter, progress)
+        record = dict(best.result.search)
+        verdict, proof = ("feasible", None) if best.feasible else ("not_found", None)
+        if not best.feasible:
+            tp = time.perf_counter()
+            allowed = [
+                list(range(8)) if (auto is not None and auto[i]) else [st.configuration]
+                for i, st in enumerate(problem.stations)
+            ]
+            cert = prove_cell(problem, allowed, labels)
+            record["proof_seconds"] = time.perf_counter() - tp
+            if cert is not None:
+                verdict, proof = "proved_infeasible", cert.text
+                record["certificate"] = cert.as_dict()
+        best.result = dataclasses.replace(
+            best.result,
+            seconds=time.perf_counter() - t0,
+            starts=int(total[0]),
+            verdict=verdict,
+            proof=proof,
+            search=record,
+        )
+    return best
+
+
+# ----------------------------------------------------------------------------------------
+# proofs
+
+
+@dataclasses.dataclass
+class CellCertificate:
+    """A proof that no layout of the cell is feasible: ``kind`` (``configuration``,
+    ``enclosing-ball``, ``bound-box``, ``fixed-frame``), ``stations`` the names it is about,
+    ``text`` the argument in words (mm, deg), ``numbers`` the quantities (SI) it rests on."""
+
+    kind: str
+    stations: tuple
+    text: str
+    numbers: dict = dataclasses.field(default_factory=dict)
+
+    def as_dict(self):
+        return {"kind": self.kind, "stations": list(self.stations), "text": self.text, "numbers": dict(self.numbers)}
+
+
+def _station_label(labels, i, j):
+    if labels is not None and labels[i] is not None and j < len(labels[i]):
+        return str(labels[i][j])
+    return f"pose {j}"
+
+
+def _config_names(configs):
+    from ..kinematics import CONFIG_NAMES
+
+    if sorted(configs) == list(range(8)):
+        return "any configuration"
+    return ", ".join(CONFIG_NAMES[c] for c in configs)
+
+
+def _rigid_groups(problem):
+    """Stations whose poses keep their relative positions whatever the variables: grouped by
+    the last block with free variables in their chain (None: nothing moves them in the
+    world). Returns ``{key: [(station index, rest (4, 4))]}``, ``rest`` the station's frame
+    in that block's frame (the world's for None), from the fixed blocks after it."""
+    layout = problem.layout
+    frames = layout.block_frames(problem.start())
+    groups = {}
+    for i in range(len(problem.stations)):
+        chain = layout.chains[i]
+        free = [j for j, b in enumerate(chain) if layout.blocks[b].size]
+        last = free[-1] if free else -1
+        rest = np.eye(4)
+        for b in chain[last + 1 :]:
+            rest = rest @ frames[b]
+        groups.setdefault(None if last < 0 else chain[last], []).append((i, rest))
+    return groups
+
+
+def prove_cell(problem, allowed=None, labels=None, max_cells=PROOF_CELLS):
+    """A :class:`CellCertificate` that no layout the cell's variables and bounds allow is
+    feasible, or None (not proved; never "feasible"). ``allowed`` per station the
+    configurations it may take (default its own); ``labels`` per station its poses' names.
+    The arguments (module docstring) in order: a configuration without any allowed reach,
+    the enclosing ball of each station, of each rigid group of stations, then -- with the
+    base fixed only -- each station's branch and bound (``max_cells`` cells, no time limit:
+    the same verdict on any machine) or, for a station nothing moves, the tests at its frame.
+    Uses the joint limits and ``min_margin`` only (the design keys, the cell constraints and a
+    requested tolerance only make a cell harder, so the proof holds for them too)."""
+    from .. import certificates as cert
+
+    stations = problem.stations
+    allowed = [[st.configuration] for st in stations] if allowed is None else [list(a) for a in allowed]
+    margins = np.full(6, float(problem.min_margin))
+    shells = {}
+
+    def shell(c):
+        if c not in shells:
+            shells[c] = cert.Shell(problem.robot, c, margins)
+        return shells[c]
+
+    present = [i for i, st in enumerate(stations) if st.slot2station.shape[0] > 0]
+    # 1. a station none of whose configurations lets joint 3 reach
+    for i in present:
+        if all(not shell(c).r_intervals for c in allowed[i]):
+            return CellCertificate(
+                "configuration",
+                (stations[i].name,),
+                f"Station {stations[i].name}: in {_config_names(allowed[i])} joint 3 cannot be within its limits "
+                "(less the margin) at any reachable wrist position: none of its poses is feasible at any frame.",
+                {"r_min": shell(allowed[i][0]).r_min, "r_max": shell(allowed[i][0]).r_max},
+            )
+    # 2. enclosing balls: each station alone, then each rigid group of several stations
+    singles = [[(i, np.eye(4))] for i in present]
+    groups = [[m for m in g if m[0] in present] for g in _rigid_groups(problem).values()]
+    for members in singles + [g for g in groups if len(g) > 1]:
+        found = _group_ball(problem, members, allowed, shell, labels)
+        if found is not None:
+            return found
+    # 3. the base fixed: each station's frame relative to the base is its only freedom
+    if problem.layout.blocks[0].size == 0:
+        for i in present:
+            found = _fixed_base_proof(problem, i, allowed[i], margins, shell, labels, max_cells)
+            if found is not None:
+                return found
+    return None
+
+
+def _group_ball(problem, members, allowed, shell, labels):
+    """The enclosing-ball argument for stations ``members`` ``[(i, rest)]`` rigid together."""
+    from .. import certificates as cert
+
+    W, who = [], []
+    for i, rest in members:
+        w = _wcps(problem, problem.stations[i].slot2station)
+        W.append(w @ rest[:3, :3].T + rest[:3, 3])
+        who += [(i, j) for j in range(w.shape[0])]
+    W = np.concatenate(W)
+    configs = sorted({c for i, _ in members for c in allowed[i]})
+    R_s = max(shell(c).R_s for c in configs)
+    radius, subset = cert.enclosing_ball_lower_bound(W)
+    if not radius > R_s + cert.LENGTH_TOL:
+        return None
+    st = problem.stations
+    names = tuple(dict.fromkeys(st[who[k][0]].name for k in subset))
+    poses = ", ".join(f"{st[who[k][0]].name} {_station_label(labels, *who[k])}" for k in subset)
+    if len(members) == 1:
+        i = members[0][0]
+        head = f"Station {st[i].name}: the wrist centres of {poses} cannot all lie in any ball of radius under "
+        tail = "wherever the station is (it moves rigidly)"
+    else:
+        group = ", ".join(st[i].name for i, _ in members)
+        head = (
+            f"Stations {group} keep their relative positions whatever the variables (they move rigidly together "
+            f"relative to the robot base): the wrist centres of {poses} cannot all lie in any ball of radius under "
+        )
+        tail = "wherever they are"
+    text = (
+        f"{head}{radius * 1e3:.1f} mm, {tail}, but every wrist centre the robot reaches in "
+        f"{_config_names(configs)} lies within {R_s * 1e3:.1f} mm of the shoulder-height point on axis 1."
+    )
+    return CellCertificate(
+        "enclosing-ball", names, text, {"enclosing_radius": float(radius), "workspace_radius": float(R_s)}
+    )
+
+
+def _fixed_base_proof(problem, i, configs, margins, shell, labels, max_cells):
+    """Station ``i`` with the base fixed: its frame's branch and bound in each configuration
+    (a certificate in every one proves the cell), or the tests at its one frame."""
+    from .. import certificates as cert
+
+    layout = problem.layout
+    st = problem.stations[i]
+    frames = layout.block_frames(problem.start())
+    world2base = tf.invert(frames[0])
+    chain = layout.chains[i]
+    free = [j for j, b in enumerate(chain) if layout.blocks[b].size]
+    names = [_station_label(labels, i, j) for j in range(st.slot2station.shape[0])]
+    texts, numbers = [], {}
+    for c in configs:
+        sh = shell(c)
+        if st.tool_axis is not None and sh.joint6_limited:
+            return None  # q6 turns freely about the flange axis: the joint-6 test does not apply
+        if not free:  # nothing moves the station: the tests at its one frame (box2base fixed)
+            S = layout.station_frame(frames, i)
+            W = cert.wcp_in_box(problem.robot, st.slot2station, problem.tool)
+            Z = cert.wrist_in_box(problem.robot, st.slot2station, problem.tool)
+            balls = cert.cell_balls(sh, W, Z, world2base @ S, np.zeros(6), (), np.zeros((1, 0)), np.zeros((1, 0)))
+            code = sh.misses(**balls)[0]
+            bad = np.flatnonzero(code > 0)
+            if bad.size == 0:
+                return None
+            j = int(bad[0])
+            texts.append(
+                f"in {_config_names([c])} {names[j]} fails: {cert.REASONS[int(code[j])][1]} "
+                f"({bad.size} of {code.size} poses fail)"
+            )
+            continue
+        (j,) = free  # a cell's chain has one free block (the root station's; tied ones have none)
+        prefix = np.eye(4)
+        for b in chain[:j]:
+            prefix = prefix @ frames[b]
+        rest = np.eye(4)
+        for b in chain[j + 1 :]:
+            rest = rest @ frames[b]
+        block = layout.blocks[chain[j]]
+        proof = cert.prove_infeasible(
+            problem.robot,
+            c,
+            rest[None] @ st.slot2station,
+            problem.tool,
+            world2base @ prefix,
+            block.p0,
+            block.free,
+            block.bounds,
+            margins,
+            labels=names,
+            max_cells=max_cells,
+            time_limit=math.inf,
+        )
+        if proof is None:
+            return None
+        texts.append(f"in {_config_names([c])}: {proof.text}")
+        numbers[f"config{c}"] = proof.as_dict()
+    kind = "fixed-frame" if not free else "bound-box"
+    what = "nothing moves it" if not free else "its frame's variables and bounds"
+    text = f"Station {st.name} (the robot base is fixed; {what}): " + " ".join(texts)
+    return CellCertificate(kind, (st.name,), text, numbers)
+
+
+def result_verdict(out):
+    """``(verdict, proof)`` of a :class:`CellResult` from :func:`optimize_cell_global`
+    (``not_found`` for a result of the local method alone)."""
+    r = out.result
+    v = getattr(r, "verdict", None)
+    if v == "proved_infeasible" and getattr(r, "proof", None):
+        return v, r.proof
+    return ("feasible", None) if out.feasible else ("not_found", None)
