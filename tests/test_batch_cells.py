@@ -175,14 +175,16 @@ def test_no_timing_drops_the_time_column(runner, mixed):
     assert again.stdout == untimed.stdout  # two runs print the same bytes
 
 
-def test_infeasible_cell_in_a_batch_writes_its_files_and_says_not_found(runner, mixed, tmp_path):
+def test_infeasible_cell_in_a_batch_writes_its_files_and_says_proved(runner, mixed, tmp_path):
     out = tmp_path / "out"
     res = runner.invoke(cli, ["optimize", str(mixed), "--out", str(out), "-j", "1", "-q", "--no-plots", "--json"])
     assert res.exit_code == 1, res.output
     items = {j["file"]: j for j in json.loads(res.stdout)["jobs"]}
     far = items[str(mixed / "sub" / "far.yaml")]
     assert far["status"] == "infeasible" and far["cell"] and far["poses_failing"] == 4
-    assert far["optimize"]["verdict"] == "not_found" and "not a proof" in far["optimize"]["summary"]
+    # the base is fixed and the far station's bounds keep it out of reach: proved (cellsearch.prove_cell)
+    assert far["optimize"]["verdict"] == "proved_infeasible"
+    assert far["optimize"]["summary"].startswith("no feasible frame exists: Station far (the robot base is fixed")
     assert sorted(p.name for p in (out / "sub" / "far").iterdir()) == ["poses.csv", "report.md", "result.yaml"]
     for name in (CELL3, CELL2):
         assert items[str(mixed / name)]["status"] == "feasible"
@@ -192,7 +194,7 @@ def test_infeasible_cell_in_a_batch_writes_its_files_and_says_not_found(runner, 
 
 @pytest.mark.parametrize(
     "option, value",
-    [("--starts", "2"), ("--candidates", "10"), ("--seed", "1"), ("--workers", "2"), ("--export", "json")],
+    [("--workers", "2"), ("--export", "json")],  # --starts, --candidates, --seed: tests/test_cell_search.py
 )
 def test_cell_refuses_what_it_does_not_take_in_one_line(runner, mixed, tmp_path, option, value):
     extra = ["--out", str(tmp_path / "o")] if option == "--export" else []

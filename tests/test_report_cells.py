@@ -106,21 +106,22 @@ def test_report_md_stations_match_result_yaml_and_the_csv(three):
     assert optimum == pytest.approx([*doc["base"]["frame"]["xyz"], *doc["base"]["frame"]["abc"]], abs=5e-4)
     assert _numbers(base.split("- start: ")[1].splitlines()[0]) == [0.0] * 6
     solver = dict((r[0], r[1]) for r in _table(text, "Solver"))
-    assert solver["verdict"] == "feasible (1 start)" and solver["feasible (exact check)"] == "yes"
+    assert solver["verdict"] == f"feasible ({doc['starts']} starts)" and solver["feasible (exact check)"] == "yes"
     assert solver["distance to the start"].startswith(f"{doc['distance_to_initial_mm']:.3f} mm")
     overall = min(min(v) for v in margins.values())
     assert _numbers(solver["worst joint margin"])[0] == pytest.approx(overall, abs=5e-4)
 
 
-def test_infeasible_cell_report_says_not_found_and_lists_the_failing_poses(runner, tmp_path):
+def test_infeasible_cell_report_says_proved_and_lists_the_failing_poses(runner, tmp_path):
     job = tmp_path / "far.yaml"
     job.write_text(FAR_CELL, encoding="utf-8")
     code, doc = _optimize(runner, job, tmp_path / "out", "--no-plots")
-    assert code == 1 and doc["verdict"] == "not_found"
+    # the base is fixed and the far station's bounds keep it out of reach: proved (a not_found
+    # cell's report: tests/test_cell_search.py)
+    assert code == 1 and doc["verdict"] == "proved_infeasible" and doc["proof"].startswith("Station far")
     text = (tmp_path / "out" / "report.md").read_text(encoding="utf-8")
-    assert "Result: **no feasible placement found** from 1 start (not a proof that none exists)" in text
-    words = text.replace(str(job), "JOB").lower()
-    assert "proved" not in words and "infeasible" not in words  # "not found", never a claim of impossibility
+    assert "Result: **no feasible frame exists** (proved)" in text
+    assert f"Verdict: no feasible frame exists: {doc['proof']}" in text
     rows = {r[0]: r for r in _table(text, "Stations")}
     assert rows["near"][2] == "feasible" and rows["far"][2] == "NOT feasible" and rows["far"][3] == "0/4"
     failing = text[text.index("## Poses still failing") :].split("\n\n")[1].splitlines()
