@@ -150,8 +150,13 @@ def score_cells(problem, X, margins=None, block_poses=BLOCK_POSES) -> np.ndarray
 def _pose_subset(problem, count):
     """The problem with each station's poses cut to a spread subset (about ``count`` poses in
     all, at least one per station; :func:`cellplace.search.spread_subset` of its WCPs), the
-    same variables and constraints; the problem itself when it has no more poses than that."""
-    if problem.n_poses <= count:
+    same variables and constraints but the stations' separation (``station_gap``: the exact
+    distance of every two footprints costs more than the poses; the full score has it)."""
+    limits = problem.limits
+    if limits is not None and limits.gap is not None:
+        limits = dataclasses.replace(limits, gap=None, pairs=())
+        limits = limits if limits.active else None
+    elif problem.n_poses <= count:
         return problem
     n = problem.n_poses
     specs = []
@@ -163,7 +168,7 @@ def _pose_subset(problem, count):
         want = max(1, int(round(count * ni / n)))
         pick = gs.spread_subset(_wcps(problem, st.slot2station), want)
         specs.append(dataclasses.replace(st, slot2station=st.slot2station[pick]))
-    return problem._rebuilt(specs, problem.limits)
+    return problem._rebuilt(specs, limits)
 
 
 def _wcps(problem, slot2station):
@@ -316,7 +321,8 @@ def cell_starts(problem, budget: SearchSpec, screen_poses=SCREEN_POSES, polish_p
     and constraint kept there), best first, without the start frames' own layout.
 
     As :func:`cellplace.search.global_starts`: the design (:func:`cell_design`), all scored
-    on a spread subset of about ``screen_poses`` poses (:func:`score_cells`), the best
+    on a spread subset of about ``screen_poses`` poses (:func:`score_cells`; without the
+    stations' separation, which the full score has), the best
     ``RESCORE_PER_START * starts`` (and the start) re-scored on every pose, distinct basins
     (:func:`cellplace.search.select_starts`, equal scores: nearer the start first), a
     compass-search polish of the score on about ``polish_poses`` poses when some start
