@@ -1,7 +1,8 @@
 """Benchmark: the 3-station cell with the base free, optimize against base placement by sampling.
 
 ``optimize`` (the virtual-axis method over every station's poses at once, base free in x, y,
-yaw and the fixture table free in x, y) beside what KOI/Reuleaux users do: sample the base
+yaw and the fixture table free in x, y, from the start frames and the global stage's starts;
+``local only`` the same from the start frames alone, ``--starts 0``) beside what KOI/Reuleaux users do: sample the base
 pose (x, y, yaw uniform within the job's bounds, stations at their start frames) and keep
 the feasible sample nearest to the start, every sample checked exactly (batched), until one
 is within 1 % of optimize's distance to the start or the budget is spent ("not reached").
@@ -28,13 +29,17 @@ JOB = ROOT / "jobs" / "cell-3-stations.yaml"
 TARGET_S = 0.2
 
 
-def run_optimize(cell, repeats):
+def run_optimize(cell, repeats, search=None, tolerance=True):
+    """``optimize_cell_job`` (the global stage with the cell's budget, or ``search``, e.g.
+    ``{"starts": 0}`` for the local method from the start frames alone; ``tolerance`` the
+    per-station tolerance report), best and median time."""
     from cellplace.cell import check_cell, optimize_cell_job
 
-    times, out = [], optimize_cell_job(cell)  # warm-up: imports (scipy) and first-call caches
+    kw = {"search": search, "tolerance": tolerance}
+    times, out = [], optimize_cell_job(cell, **kw)  # warm-up: imports (scipy) and first-call caches
     for _ in range(repeats):
         t0 = time.perf_counter()
-        out = optimize_cell_job(cell)
+        out = optimize_cell_job(cell, **kw)
         times.append(time.perf_counter() - t0)
     verified = check_cell(cell, out.base2world, out.station2world).feasible
     return out, verified, min(times), statistics.median(times)
@@ -82,9 +87,22 @@ def main():
     r = out.result
     d = r.distance
     print(
-        f"optimize   : best {best_s * 1e3:7.1f} ms, median {med_s * 1e3:7.1f} ms; {r.nit} iterations, "
-        f"{r.nfev} evaluations; distance to the start {d * 1e3:.2f} mm; exact check: "
+        f"optimize   : best {best_s * 1e3:7.1f} ms, median {med_s * 1e3:7.1f} ms (global stage, {r.starts} starts, "
+        f"stage {r.search['global_seconds'] * 1e3:.1f} ms); {r.nit} iterations, {r.nfev} evaluations (the chosen run); "
+        f"distance to the start {d * 1e3:.2f} mm; exact check: "
         f"{'feasible' if verified else 'NOT feasible'} [{'PASS' if best_s <= TARGET_S else 'MISS'} <= {TARGET_S} s]"
+    )
+    lo, lo_ok, lo_best, lo_med = run_optimize(cell, args.repeats, search={"starts": 0})
+    print(
+        f"local only : best {lo_best * 1e3:7.1f} ms, median {lo_med * 1e3:7.1f} ms (--starts 0: from the start "
+        f"frames alone); distance to the start {lo.result.distance * 1e3:.2f} mm; exact check: "
+        f"{'feasible' if lo_ok else 'NOT feasible'}; the global stage costs {best_s / lo_best:.1f}x its time"
+    )
+    g_best = run_optimize(cell, args.repeats, tolerance=False)[2]
+    l_best = run_optimize(cell, args.repeats, search={"starts": 0}, tolerance=False)[2]
+    print(
+        f"no tol.    : best {g_best * 1e3:7.1f} ms with the global stage, {l_best * 1e3:7.1f} ms local only "
+        f"({g_best / l_best:.1f}x), without the per-station tolerance report (both rows above include it)"
     )
     goal = 1.01 * d
     best, used, secs, reached = run_sampling(cell, problem, goal, args.budget, args.seed)
