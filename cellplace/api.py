@@ -567,8 +567,8 @@ class CellReport:
 class CellPlacement:
     """The result of :func:`optimize_job` for a cell (mm, deg): ``feasible`` every station
     feasible by the exact check at the optimum (the verdict of ``cellplace optimize``);
-    ``verdict`` ``"feasible"`` or ``"not_found"`` (never "infeasible": the cell optimiser
-    proves nothing) and ``summary`` its sentence; ``base`` / ``initial_base`` the robot base
+    ``verdict`` ``"feasible"``, ``"proved_infeasible"`` (with the proof in ``summary``,
+    :func:`cellplace.optimize.cellsearch.prove_cell`) or ``"not_found"`` and ``summary`` its sentence; ``base`` / ``initial_base`` the robot base
     (:class:`Frame`); ``stations`` the :class:`StationReport` of each station at the optimum
     (``frame`` and ``initial_frame``); ``check`` the :class:`CellReport` at the optimum,
     ``initial_check`` at the start; ``objective``, ``objective_value``, ``objective_unit``;

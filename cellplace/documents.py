@@ -743,7 +743,8 @@ def cell_search_record(out):
 def cell_optimize_record(cell, out, before, after, timing=True):
     """The ``optimize --json`` document of a cell (alone and in a batch):
     :func:`cellplace.cell.cell_optimize_document` plus ``verdict`` (``feasible`` /
-    ``not_found``), ``starts`` and ``summary`` (:func:`cell_verdict_text`); with ``timing``
+    ``proved_infeasible`` / ``not_found``), ``starts``, ``proof``, ``summary``
+    (:func:`cell_verdict_text`) and ``search`` (:func:`cell_search_record`); with ``timing``
     the solver's ``seconds`` (as before) and ``timing: {seconds}`` as the last key, without
     it (``--no-timing``) neither: two runs give the same document."""
     from .cell import cell_optimize_document
