@@ -438,6 +438,21 @@ def test_fixed_base_branch_and_bound_proof_agrees_with_sampling():
     assert _any_feasible(problem, _box_samples(problem, 20000, seed=1)) == (False, 0)
 
 
+def test_fixed_station_out_of_reach_of_a_fixed_base_is_proved_at_its_frame():
+    text = FIXED_BASE_FAR.replace("[3000, 0, 0]", "[2000, 0, 0]").replace(
+        "  - name: near\n", "  - name: near\n    optimize: {variables: [x, y], bounds: {x: [0, 600], y: [-300, 300]}}\n"
+    )
+    text = text.split("    optimize:\n      variables: [x, y]\n      bounds: {x: [1200, 3100]")[0]
+    cell = _cell(text)
+    assert [s.job.optimize.variables for s in cell.stations] == [("x", "y"), ()]
+    problem, out = _run(cell)
+    cert = out.result.search["certificate"]
+    assert out.result.verdict == "proved_infeasible" and cert["kind"] == "fixed-frame" and cert["stations"] == ["far"]
+    assert "nothing moves it" in out.result.proof and "out of reach" in out.result.proof
+    assert "4 of 4 poses fail" in out.result.proof
+    assert _any_feasible(problem, _box_samples(problem, 2000, seed=4)) == (False, 0)
+
+
 def test_a_moving_base_gets_no_frame_dependent_proof():
     """Out of reach, but the base moves: the branch and bound (which assumes a fixed base)
     is not used, the frame-independent arguments do not apply: not found."""

@@ -698,13 +698,3 @@ def _fixed_base_proof(problem, i, configs, margins, shell, labels, max_cells):
     what = "nothing moves it" if not free else "its frame's variables and bounds"
     text = f"Station {st.name} (the robot base is fixed; {what}): " + " ".join(texts)
     return CellCertificate(kind, (st.name,), text, numbers)
-
-
-def result_verdict(out):
-    """``(verdict, proof)`` of a :class:`CellResult` from :func:`optimize_cell_global`
-    (``not_found`` for a result of the local method alone)."""
-    r = out.result
-    v = getattr(r, "verdict", None)
-    if v == "proved_infeasible" and getattr(r, "proof", None):
-        return v, r.proof
-    return ("feasible", None) if out.feasible else ("not_found", None)
