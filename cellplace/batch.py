@@ -515,10 +515,6 @@ def refuse_cell_options(cell, config=None, objective=None, search=None, export_f
         raise InputError(
             cell.file, "(option --workers)", "--workers is not for a cell job: a cell's starts run in one process"
         )
-    if export_formats:
-        raise InputError(cell.file, "(option --export)", "--export is not for a cell job yet (one station per file)")
-    if update:
-        raise InputError(cell.file, "(option --update)", "--update is not for a cell job yet (use DIR/result.yaml)")
 
 
 def optimize_cell_file(
@@ -550,8 +546,18 @@ def optimize_cell_file(
     run = run_cell_optimize(
         cell, out_dir, solver, objective, plots, timing, stamp, want_document, progress, search=search
     )
+    from .results import keep_cell_outputs
+
+    kept, keep_ok = keep_cell_outputs(cell, run.out, run.after, out_dir, export_formats, update, stamp)
+    written = [*run.written, *kept["files"]]
+    if run.document is not None and (out_dir is not None or update):
+        run.document["files"] = [str(p) for p in written]
     outcome = outcome_from_cell_check(path, run.after, time.perf_counter() - t0, document=run.document)
-    outcome.written = [str(p) for p in run.written]
+    outcome.code = 0 if run.after.feasible and keep_ok else 1
+    if run.after.feasible and not keep_ok:
+        outcome.summary = "; ".join([*kept["messages"], outcome.summary])
+    outcome.written = [str(p) for p in written]
+    outcome.messages = list(kept["messages"])
     return outcome
 
 
