@@ -700,6 +700,17 @@ def _tolerance_stage(problem, first, solver, objective, maxiter, progress):
 
 #: the most combinations of the stations' plausible configurations tried one by one
 MAX_COMBINATIONS = 64
+#: beyond :data:`MAX_COMBINATIONS`: the most combinations the ranked descent optimises
+AUTO_BUDGET = 32
+#: beyond :data:`MAX_COMBINATIONS`: the combinations the descent starts from (the
+#: screening's best and the best estimates, ``AUTO_STARTS`` in all)
+AUTO_STARTS = 3
+#: the estimate's sampled layouts (a scrambled Sobol design of seed 0, :func:`cellsearch.cell_design`)
+ESTIMATE_LAYOUTS = 512
+#: the estimate's poses over all stations (a spread subset, at least one per station)
+ESTIMATE_POSES = 48
+#: the most (partial) combinations the estimate keeps per station added (a beam beyond it)
+ESTIMATE_BEAM = 4096
 
 
 @dataclasses.dataclass
@@ -708,20 +719,107 @@ class ConfigurationChoice:
     chosen; ``screened`` per auto station ``{configuration: (solo feasible, failing poses,
     distance m)}`` (the station alone, base and its own variables free, the feasibility
     phases); ``plausible`` per station the configurations combined (best solo first; a
-    fixed station its own); ``method`` ``"exhaustive"`` or ``"greedy"``; ``tried`` the
-    combinations optimised, in order, each ``(configurations, feasible, rank key)``."""
+    fixed station its own); ``method`` ``"exhaustive"``, ``"descent"`` (the ranked descent,
+    beyond ``max_combinations``) or ``"greedy"`` (the single pass, on request only);
+    ``tried`` the combinations optimised, in order, each ``(configurations, feasible, rank
+    key)``; ``stages`` per entry of ``tried`` why it was tried (``"screening best"``,
+    ``"estimate 2"``, ``"descent pass 1 from start 1"``, ...); ``stopped`` why the search
+    ended; ``estimates`` the best estimated combinations ``(configurations, estimate m^2)``,
+    best first (:func:`configuration_estimates`); ``combinations`` the product of the
+    plausible counts. The last four are filled beyond ``max_combinations`` only."""
 
     auto: list
     screened: dict
     plausible: list
     method: str
     tried: list
+    stages: list = dataclasses.field(default_factory=list)
+    stopped: str = ""
+    estimates: list = dataclasses.field(default_factory=list)
+    combinations: int = 0
 
 
 def _cell_rank(out):
     from .multistart import rank
 
     return rank(out.result)
+
+
+def _full_layout(problem, i, solo, xs):
+    """The stacked variables of ``problem`` with the base and the chain of station ``i`` at
+    the solo problem's ``xs`` (:meth:`CellProblem.solo`), every other station at its start."""
+    x = problem.start().copy()
+    chain = problem.layout.chains[i]  # block indices (1-based stations) of the solo's stations
+    parts = solo.layout.split(np.asarray(xs, dtype=float))
+    x[problem.layout.slices[0]] = parts[0]
+    for k, b in enumerate(chain):
+        x[problem.layout.slices[b]] = parts[k + 1]
+    return x
+
+
+def _station_scores(problem, X, configurations):
+    """``{c: (n_stations, M)}``: every station's score at the layouts ``X`` ``(M, k)`` in
+    configuration ``c`` (each of ``configurations``): the global stage's score
+    (:func:`cellsearch.score_cells`: v^2 + lateral^2 + squared limit violations + the
+    squared negative slacks of its own cell constraints) summed over its poses. Separation
+    (``station_gap``) is left out: it does not depend on the configurations."""
+    from .. import search as gs
+
+    r = problem.robot
+    margins = problem.joint_margins()
+    n = len(problem.stations)
+    out = {}
+    per = max(1, 8192 // max(problem.n_poses, 1))
+    for c in configurations:
+        q = problem.with_configurations([c] * n)
+        S = np.zeros((n, X.shape[0]))
+        for a in range(0, X.shape[0], per):
+            Xb = X[a : a + per]
+            m = Xb.shape[0]
+            _, (results, slacks) = q._exact_many(Xb)
+            for i, res in enumerate(results):
+                if res is None:
+                    continue
+                viol = gs.limit_violation(res.q, r.lower, r.upper, margins)
+                pose = res.v * res.v + res.lateral * res.lateral + np.sum(viol * viol, axis=-1)
+                S[i, a : a + m] += np.sum(pose.reshape(m, -1), axis=1)
+                for key in ("table", "keepout", "elbow", "wcp", "design"):
+                    s = None if slacks is None else (slacks.get(key) or [None] * n)[i]
+                    if s is not None:
+                        neg = np.minimum(np.asarray(s, dtype=float).reshape(m, -1), 0.0)
+                        S[i, a : a + m] += np.sum(neg * neg, axis=1)
+        out[c] = S
+    return out
+
+
+def configuration_estimates(problem, plausible, layouts, beam=ESTIMATE_BEAM, poses=ESTIMATE_POSES):
+    """The cheap estimate of every combination of the ``plausible`` configurations (per
+    station a list): the smallest, over the sampled ``layouts`` ``(M, k)``, of the whole
+    cell's score with each station in its configuration (:func:`_station_scores`, on a
+    spread subset of about ``poses`` poses). 0 = some sampled layout serves every station
+    in that combination (on those poses). It is not a bound: a combination the samples miss
+    can still be feasible. Returns ``[(configurations tuple, estimate)]``, best first (ties:
+    the earlier combination in the order of the plausible lists). Beyond ``beam`` partial
+    combinations, only the ``beam`` with the smallest partial estimate are extended (a
+    partial estimate is at most the full one, so this keeps the best ones likely, not
+    surely). Vectorised over layouts."""
+    from .cellsearch import _pose_subset
+
+    sub = _pose_subset(problem, poses)
+    configs = sorted({c for p in plausible for c in p})
+    S = _station_scores(sub, np.atleast_2d(layouts), configs)
+    combos = [()]
+    total = np.zeros((1, np.atleast_2d(layouts).shape[0]))
+    for i, p in enumerate(plausible):
+        rows = np.stack([S[c][i] for c in p])  # (len(p), M)
+        total = (total[:, None, :] + rows[None, :, :]).reshape(-1, rows.shape[1])
+        combos = [a + (c,) for a in combos for c in p]
+        if len(combos) > beam:
+            keep = np.sort(np.lexsort((np.arange(len(combos)), total.min(axis=1)))[:beam])
+            total, combos = total[keep], [combos[j] for j in keep]
+    est = total.min(axis=1)
+    order = np.lexsort((np.arange(len(combos)), est))
+    return [(combos[j], float(est[j])) for j in order]
 
 
 def optimize_cell_auto(
@@ -733,6 +831,8 @@ def optimize_cell_auto(
     progress=None,
     max_combinations=None,
     local=None,
+    budget=None,
+    large="descent",
 ) -> CellResult:
     """``configuration: auto`` for the stations with ``auto[i]``: each station's eight
     configurations screened alone (:meth:`CellProblem.solo`, the feasibility phases, the
@@ -740,18 +840,31 @@ def optimize_cell_auto(
     station alone can be made feasible in it; if none
     can, the one with the fewest failing poses), then the cell optimised for every
     combination of the plausible ones if there are at most ``max_combinations``
-    (:data:`MAX_COMBINATIONS`), else greedily: from every station's best solo
-    configuration, one pass over the auto stations (stacking order) trying each of its
-    plausible configurations with the others held, a change kept when the whole cell
-    ranks better (:func:`~cellplace.optimize.multistart.rank`: feasible first, then the
-    objective, then the worst margin; ties: the earlier combination). Deterministic.
-    ``local(problem, solver, objective, maxiter, progress)`` optimises one combination
-    (default :func:`optimize_cell`; the global stage passes its own)."""
+    (:data:`MAX_COMBINATIONS`), else by the **ranked descent** (``large="descent"``), at most
+    ``budget`` (:data:`AUTO_BUDGET`) cell optimisations, each combination once:
+
+    1. every combination gets a cheap estimate (:func:`configuration_estimates`: the best
+       whole-cell score over sampled layouts: the start, every screening's solo optimum and
+       :data:`ESTIMATE_LAYOUTS` of the global stage's design);
+    2. the starts: the screening's best combination (every station's best solo
+       configuration, where the single pass started) and the best estimates,
+       :data:`AUTO_STARTS` distinct ones, each optimised;
+    3. from each start, best ranked first: coordinate descent, passes over the auto
+       stations (stacking order) each trying its plausible configurations with the others
+       held, a change kept when the whole cell ranks better, until a pass changes nothing;
+    4. stopped when every start's descent ended so (``stopped``), or at the budget.
+
+    ``large="greedy"`` is the former single pass (from the screening's best, one pass),
+    kept for comparison. Ranking (:func:`~cellplace.optimize.multistart.rank`): feasible
+    first, then the objective, then the worst margin; ties: the earlier combination.
+    Deterministic. ``local(problem, solver, objective, maxiter, progress)`` optimises one
+    combination (default :func:`optimize_cell`; the global stage passes its own)."""
     import itertools
 
     limit = MAX_COMBINATIONS if max_combinations is None else int(max_combinations)
+    budget = AUTO_BUDGET if budget is None else max(1, int(budget))
     auto = [bool(a) for a in auto]
-    screened, plausible = {}, []
+    screened, plausible, solo_x = {}, [], []
     for i, st in enumerate(problem.stations):
         if not auto[i]:
             plausible.append([st.configuration])
@@ -765,41 +878,112 @@ def optimize_cell_auto(
                 continue
             r = optimize(solo, solver=solver, objective="feasibility", maxiter=maxiter, report_tolerance=False)
             rows[c] = (bool(r.feasible), int(r.failing), float(r.distance))
+            solo_x.append((i, solo, r.x))
         screened[i] = rows
         order = sorted(range(8), key=lambda c: (not rows[c][0], rows[c][1], round(rows[c][2], 9), c))
         ok = [c for c in order if rows[c][0]]
         plausible.append(ok if ok else order[:1])
-    tried = []
+    tried, stages, done = [], [], {}
     local = optimize_cell if local is None else local
 
-    def run(configs):
-        out = local(problem.with_configurations(configs), solver, objective, maxiter, progress)
-        tried.append((tuple(configs), bool(out.feasible), _cell_rank(out)))
+    def run(configs, stage="exhaustive"):
+        key = tuple(int(c) for c in configs)
+        if key in done:
+            return done[key]
+        out = local(problem.with_configurations(list(key)), solver, objective, maxiter, progress)
+        tried.append((key, bool(out.feasible), _cell_rank(out)))
+        stages.append(stage)
+        done[key] = out
         return out
 
     n_combos = int(np.prod([len(p) for p in plausible]))
     best = None
+    extra = {}
     if n_combos <= limit:
         method = "exhaustive"
         for combo in itertools.product(*plausible):
             out = run(list(combo))
             if best is None or _cell_rank(out) < _cell_rank(best):
                 best = out
-    else:
+    elif large == "greedy":
         method = "greedy"
         current = [p[0] for p in plausible]
-        best = run(current)
+        best = run(current, "screening best")
         for i in range(len(plausible)):
             if not auto[i]:
                 continue
             for c in plausible[i][1:]:
                 trial = list(best.configurations)
                 trial[i] = c
-                out = run(trial)
+                out = run(trial, "greedy pass")
                 if _cell_rank(out) < _cell_rank(best):
                     best = out
-    best.choice = ConfigurationChoice(auto, screened, plausible, method, tried)
+        extra = {"stopped": "one pass (greedy)", "combinations": n_combos}
+    else:
+        method = "descent"
+        best, extra = _ranked_descent(problem, plausible, auto, solo_x, run, done, budget)
+        extra["combinations"] = n_combos
+    best.choice = ConfigurationChoice(auto, screened, plausible, method, tried, stages, **extra)
     return best
+
+
+def _ranked_descent(problem, plausible, auto, solo_x, run, done, budget):
+    """Steps 1-4 of :func:`optimize_cell_auto`'s ranked descent: ``(best CellResult, the
+    choice's record {stopped, estimates})``. ``run(configs, stage)`` optimises a combination
+    once (``done`` its memo: a combination tried again costs nothing)."""
+    from .cellsearch import cell_design
+
+    layouts = [problem.start()] + [_full_layout(problem, i, solo, xs) for i, solo, xs in solo_x]
+    first = problem.with_configurations([p[0] for p in plausible])
+    design = cell_design(first, ESTIMATE_LAYOUTS, 0)[1:] if problem.n_vars else np.zeros((0, 0))
+    X = np.vstack([np.array(layouts), design]) if len(design) else np.array(layouts)
+    estimates = configuration_estimates(problem, plausible, X)
+    starts = [tuple(p[0] for p in plausible)]
+    for combo, _ in estimates:
+        if len(starts) >= AUTO_STARTS:
+            break
+        if combo not in starts:
+            starts.append(combo)
+    results = []
+    for k, combo in enumerate(starts):
+        if len(done) >= budget:
+            break
+        label = "screening best" if k == 0 else f"estimate {[e[0] for e in estimates].index(combo) + 1}"
+        results.append(run(list(combo), label))
+    best = min(results, key=_cell_rank)  # ties: the earlier start
+    order = sorted(range(len(results)), key=lambda k: (_cell_rank(results[k]), k))
+    stopped = None
+    for n_start, k in enumerate(order, start=1):
+        current = results[k]
+        passes = 0
+        while stopped is None:
+            passes += 1
+            changed = False
+            for i in range(len(plausible)):
+                if not auto[i]:
+                    continue
+                for c in plausible[i]:
+                    trial = list(current.configurations)
+                    if trial[i] == c:
+                        continue
+                    trial[i] = c
+                    if tuple(trial) not in done and len(done) >= budget:
+                        stopped = f"budget: {budget} combinations optimised"
+                        break
+                    out = run(trial, f"descent pass {passes} from start {n_start}")
+                    if _cell_rank(out) < _cell_rank(current):
+                        current, changed = out, True
+                if stopped is not None:
+                    break
+            if not changed:
+                break
+        if _cell_rank(current) < _cell_rank(best):
+            best = current
+        if stopped is not None:
+            break
+    if stopped is None:
+        stopped = f"converged: no single-station change improves any of the {len(results)} starts' descents"
+    return best, {"stopped": stopped, "estimates": estimates[: AUTO_STARTS * 4]}
 
 
 def free_indices(names) -> tuple:
