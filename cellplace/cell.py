@@ -781,6 +781,13 @@ def cell_optimize_document(cell, out, before, after):
             "combinations": len(choice.tried),
             "tried": [{"configurations": list(c), "feasible": f} for c, f, _ in choice.tried],
         }
+        if choice.method != "exhaustive":  # beyond 64 combinations: how the search went and why it stopped
+            search = doc["configuration_search"]
+            for entry, stage in zip(search["tried"], choice.stages):
+                entry["stage"] = stage
+            search["plausible_combinations"] = int(choice.combinations)
+            search["stopped"] = choice.stopped
+            search["estimates"] = [{"configurations": list(c), "estimate": float(e)} for c, e in choice.estimates]
     doc.update(
         {
             "solver": r.solver,
