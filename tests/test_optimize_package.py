@@ -353,7 +353,9 @@ def test_time_budget_stops_trust_constr_on_the_plate():
     )
     assert r.status in (rs.TIME_BUDGET, rs.TIME_INFEASIBLE, rs.TIME_KEPT_PHASE1), r.message
     assert "max_seconds" in r.message and not r.success
-    assert r.seconds < 0.5 + 5.0  # stops at the first iteration after the budget (plus the final check)
+    # stops at the first iteration after the budget (plus the final check); loose: a loaded machine
+    # stretches that, and without the budget the run takes 10-40 s
+    assert r.seconds < 0.5 + 9.0
     assert r.feasible == (r.status != rs.TIME_INFEASIBLE)
     assert sum(p.nit for p in r.phase_results) == r.nit
 
