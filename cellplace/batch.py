@@ -306,6 +306,9 @@ def outcome_from_cell_check(path, checked, seconds=0.0, document=None):
     )
     if frame_line is None:
         frame_line = (getattr(cell.data, "lines", {}) or {}).get("stations")
+    if checked.motion_required and not checked.continuous:  # the cell's motion decides too (its reason first)
+        summary = f"{checked.motion_summary()}; {summary}"
+        failing = [f"motion: {'; '.join(checked.motion.reasons[:MAX_MESSAGE])}", *failing]
     return Outcome(
         file=str(path),
         code=0 if checked.feasible else 1,

@@ -71,6 +71,9 @@ __all__ = [
     "optimize_cell_job",
     "check_cell",
     "check_result",
+    "cell_motion",
+    "motion_line",
+    "motion_document",
     "cell_limits",
     "station_job",
     "station_tolerances",
@@ -218,10 +221,9 @@ def cell_from_data(data, file="<job>", job_dir=None):
             rest = LineDict({k: v for k, v in of.value.items() if k != "station_gap"})
             rest.lines, rest.line = getattr(of.value, "lines", {}), getattr(of.value, "line", None)
             of = Field(rest, of.file, of.path, of.line)
+    # ``continuity`` (default true, as a job's): the whole cell one motion along ``order``
+    # (docs/job-files.md, "Cells"); every station's Job carries the cell's value
     spec = read_optimize(of, **units)
-    # the cell optimiser has no continuity rows yet: a cell's stations are judged per pose and
-    # their motion breaks are reported as warnings (docs/job-files.md, cells)
-    spec = dataclasses.replace(spec, continuity=False)
     _check_cell_optimize(top, spec, robot, base2world, base_vars)
     if spec.objective not in CELL_OBJECTIVES:
         raise of["objective"].error(
@@ -472,6 +474,8 @@ def cell_problem(cell, configurations=None):
                 spec.bounds_array(),
                 parent,
                 ToolAxis.for_job(s.job),
+                s.job.index,
+                s.job.operation,
             )
         )
     spec = cell.optimize
@@ -487,6 +491,8 @@ def cell_problem(cell, configurations=None):
         smoothing=spec.smoothing or None,
         limits=cell_limits(cell),
         tolerance=spec.tolerance,
+        continuity=bool(spec.continuity),
+        visit=cell.visit,
     )
 
 
@@ -578,6 +584,21 @@ class CellCheck:
     verified: list
     separation: list = field(default_factory=list)
     tolerances: list = field(default_factory=list)
+    #: the whole cell's motion (:func:`cell_motion`): every station's poses in the visiting
+    #: order, one chart per joint; its events' ``a``, ``b`` index :attr:`motion_poses`
+    motion: object = None
+    #: per step of the visiting order ``(station index, pose index in the station)``
+    motion_poses: list = field(default_factory=list)
+
+    @property
+    def motion_required(self):
+        """Whether a motion break fails the cell (``optimize: continuity``, default true)."""
+        return bool(self.cell.optimize.continuity)
+
+    @property
+    def continuous(self):
+        """Whether the whole cell is one motion (True without a motion record)."""
+        return self.motion is None or self.motion.continuous
 
     @property
     def tolerance_held(self):
@@ -586,7 +607,47 @@ class CellCheck:
 
     @property
     def feasible(self):
-        return all(self.verified) and self.tolerance_held
+        """Every station verified, a requested tolerance held and, if the cell requires it
+        (``optimize: continuity``), the whole cell one motion."""
+        return all(self.verified) and self.tolerance_held and (self.continuous or not self.motion_required)
+
+    def motion_summary(self, max_items=3):
+        """One line on the whole cell's motion: ``one motion over 3 stations: ...`` or its breaks."""
+        m = self.motion
+        if m is None:
+            return ""
+        n = len(self.cell.stations)
+        if m.continuous:
+            between = self.station_steps()
+            if not between:
+                return f"one motion over {n} station{'s' if n != 1 else ''}"
+            a, b, travel = max(between, key=lambda t: t[2].max())
+            j = int(np.argmax(travel))
+            names = self.cell.stations
+            return (
+                f"one motion over {n} stations: largest move from one station to the next "
+                f"{rad_to_deg(travel[j]):.1f}° (joint {j + 1}, {names[a].name} → {names[b].name})"
+            )
+        what = (
+            "motion breaks"
+            if self.motion_required
+            else "motion breaks (warning only: continuity is off for this cell; optimize: continuity: true makes them fail)"
+        )
+        items = m.reasons[:max_items]
+        more = f"; and {len(m.reasons) - max_items} more" if len(m.reasons) > max_items else ""
+        return f"{len(m.reasons)} {what}: {'; '.join(items)}{more}"
+
+    def station_steps(self):
+        """``[(station a, station b, travel (6,) rad)]``: the steps of the visiting order from
+        one station's last pose to the next station's first (charted joint values)."""
+        out = []
+        if self.motion is None:
+            return out
+        for k in range(len(self.motion_poses) - 1):
+            a, b = self.motion_poses[k][0], self.motion_poses[k + 1][0]
+            if a != b:
+                out.append((a, b, self.motion.step_travel[k]))
+        return out
 
     @property
     def n(self):
@@ -652,7 +713,83 @@ def check_cell(cell, base2world=None, station2world=None, configurations=None):
         for a, b, d in separation:
             if d < cell.station_gap - 1e-9:
                 ok[a] = ok[b] = False
-    return CellCheck(cell, base, results, ok, separation)
+    motion, poses = cell_motion(cell, results)
+    return CellCheck(cell, base, results, ok, separation, motion=motion, motion_poses=poses)
+
+
+def cell_motion(cell, results):
+    """The whole cell's motion from its stations' checks ``results`` (stacking order):
+    ``(Continuity, poses)`` (:func:`cellplace.continuity.continuity`, the analysis the
+    optimiser's exact check runs, :class:`~cellplace.optimize.cell.CellProblem`): every
+    station's poses in the visiting order (station by station in ``order``, each in its own
+    pose order), one chart per joint over all of them; close pairs within each station only
+    (its grid neighbours and operations at one position), the step from one station's last
+    pose to the next station's first a step of the visiting order (a break there when a
+    joint's way crosses a stop, or a wrist flip). ``poses`` per step ``(station, pose)``;
+    the events' texts name the station of each pose."""
+    from . import continuity as ct
+    from .optimize.cell import station_grid
+
+    r = cell.robot
+    visit = cell.visit
+    poses = [(i, j) for i in visit for j in range(results[i].n)]
+    q = np.concatenate([results[i].q if results[i].q_solver is None else results[i].q_solver for i in visit])
+    wrist = np.concatenate([results[i].wrist for i in visit])
+    index = station_grid([results[i].index for i in visit])
+    op = np.concatenate([results[i].operation for i in visit])
+    m = ct.continuity(q, r.lower, r.upper, index, op, None, wrist)
+    for e in m.events:  # the texts name the stacked grid's (k,l): name the station's pose instead
+        (ia, ja), (ib, jb) = poses[e.a], poses[e.b]
+        plain = f"between ({index[e.a, 0]},{index[e.a, 1]}) and ({index[e.b, 0]},{index[e.b, 1]})"
+        named = f"between {cell.stations[ia].name} {results[ia].label(ja)} and {cell.stations[ib].name} {results[ib].label(jb)}"
+        e.text = e.text.replace(plain, named, 1)
+    return m, poses
+
+
+def motion_line(checked):
+    """The text line of the whole cell's motion (``check``, ``optimize``)."""
+    return f"motion: {checked.motion_summary()}"
+
+
+def motion_document(checked):
+    """The cell's ``motion`` record of the check document (deg): ``continuous``, ``required``
+    (``optimize: continuity``: a break fails the cell), ``summary``, ``events`` (each break:
+    ``kind``, ``stations`` the names of its two poses' stations, ``poses`` their 0-based
+    indices in those stations' ``poses``, ``index`` their grid indices, ``joints`` 1-based,
+    ``travel`` deg, ``text``) and ``between_stations`` (per step from one station to the
+    next: ``from``, ``to``, ``travel`` deg per joint on the charted values)."""
+    m = checked.motion
+    if m is None:
+        return None
+    cell, res, poses = checked.cell, checked.results, checked.motion_poses
+    events = []
+    for e in m.events:
+        (ia, ja), (ib, jb) = poses[e.a], poses[e.b]
+        events.append(
+            {
+                "kind": e.kind,
+                "stations": [cell.stations[ia].name, cell.stations[ib].name],
+                "poses": [int(ja), int(jb)],
+                "index": [[int(v) for v in res[ia].index[ja]], [int(v) for v in res[ib].index[jb]]],
+                "joints": [int(j) + 1 for j in e.joints],
+                "travel": [round(float(rad_to_deg(t)), 9) for t in e.travel],
+                "text": e.text,
+            }
+        )
+    return {
+        "continuous": bool(m.continuous),
+        "required": checked.motion_required,
+        "summary": checked.motion_summary(),
+        "events": events,
+        "between_stations": [
+            {
+                "from": cell.stations[a].name,
+                "to": cell.stations[b].name,
+                "travel": [round(float(v), 9) for v in rad_to_deg(t)],
+            }
+            for a, b, t in checked.station_steps()
+        ],
+    }
 
 
 def check_result(cell, out):
@@ -716,6 +853,7 @@ def cell_check_document(checked):
             "base": {"frame": frame_dict(checked.base2world), "variables": list(cell.base_variables)},
             "order": [cell.stations[i].name for i in cell.visit],
             "index_base": 0,
+            "motion": motion_document(checked),
             "stations": stations,
             **extra,
         }

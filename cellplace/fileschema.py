@@ -286,6 +286,7 @@ CELL = _object(
                         "angle_scale",
                         "min_margin",
                         "max_iterations",
+                        "continuity",
                         "table",
                         "keepout",
                         "floor",

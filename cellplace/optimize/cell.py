@@ -68,6 +68,8 @@ __all__ = [
     "MAX_COMBINATIONS",
     "optimize_cell",
     "optimize_cell_auto",
+    "cell_motion",
+    "station_grid",
 ]
 
 
@@ -113,6 +115,60 @@ class StationSpec:
     parent: int | None = None
     #: the operations' free rotation about the TCP z (:class:`~cellplace.optimize.toolaxis.ToolAxis`) or None
     tool_axis: object = None
+    #: ``(N, 2)`` grid indices and ``(N,)`` operations of its poses (the motion's close pairs;
+    #: default one row ``(0, n)``, one operation)
+    index: np.ndarray | None = None
+    operation: np.ndarray | None = None
+
+    def grid(self):
+        """``(index (N, 2), operation (N,))`` of the station's poses (defaults filled in)."""
+        n = self.slot2station.shape[0]
+        index = np.stack([np.zeros(n, int), np.arange(n)], -1) if self.index is None else self.index
+        op = np.zeros(n, dtype=int) if self.operation is None else self.operation
+        return np.asarray(index, dtype=int).reshape(n, 2), np.asarray(op, dtype=int).reshape(n)
+
+
+def station_grid(indices):
+    """The stations' grid indices ``[(N_i, 2), ...]`` stacked into one ``(N, 2)`` whose rows
+    of different stations are never grid neighbours nor one position: each station's first
+    index shifted so that two stations' ranges are at least 2 apart. So
+    :func:`cellplace.continuity.continuity` of the whole cell finds the close pairs of each
+    station alone and treats the step from one station to the next as a step of the
+    visiting order (a break there only through a stop, or a wrist flip)."""
+    out, start = [], 0
+    for ij in indices:
+        ij = np.asarray(ij, dtype=int).reshape(-1, 2)
+        if ij.shape[0] == 0:
+            out.append(ij)
+            continue
+        lo, hi = ij[:, 0].min(), ij[:, 0].max()
+        out.append(ij + np.array([start - lo, 0]))
+        start += int(hi - lo) + 2
+    return np.concatenate(out) if out else np.zeros((0, 2), int)
+
+
+def cell_motion(stations, slices, visit):
+    """The :class:`~cellplace.optimize.continuity.MotionPairs` of a cell: the stacked poses
+    (``slices[i]`` station ``i``'s), each station's close pairs (grid neighbours, operations at
+    one position), visited station by station in ``visit`` (stacking indices), each station's
+    poses in their own order; ``transfers`` the steps from one station to the next."""
+    from .. import continuity as ct
+    from .continuity import MotionPairs
+
+    grids = [st.grid() for st in stations]
+    index = station_grid([g[0] for g in grids])
+    op = np.concatenate([g[1] for g in grids]) if grids else np.zeros(0, int)
+    order = np.concatenate([np.arange(slices[i].start, slices[i].stop) for i in visit]).astype(int)
+    identity = np.array_equal(order, np.arange(order.size))
+    starts = np.cumsum([slices[i].stop - slices[i].start for i in visit])[:-1]
+    transfers = np.unique(starts[(starts > 0) & (starts < order.size)]).astype(int)
+    return MotionPairs(
+        index=index,
+        operation=op,
+        close=ct.close_pairs(index, op),
+        order=None if identity else order,
+        transfers=transfers,
+    )
 
 
 class CellLayout(Layout):
@@ -164,7 +220,13 @@ class CellProblem(Problem):
     ``base_free``/``base_bounds`` its free variables; ``stations`` a list of
     :class:`StationSpec`; ``angle_scale``, ``min_margin``, ``smoothing``, ``gradients`` as in
     :class:`Problem` (one value for the whole cell). Poses are stacked station by station
-    (``slices[i]`` the poses of station ``i``)."""
+    (``slices[i]`` the poses of station ``i``).
+
+    ``continuity``: the poses must form one motion (``optimize: continuity``, a cell's default
+    on): ``motion`` is then the :func:`cell_motion` along ``visit`` (the stations' stacking
+    indices in visiting order; default the stacking order), the phases add the continuity rows
+    (:mod:`cellplace.optimize.continuity`) and :meth:`exact` / :meth:`feasible_many` demand one
+    motion; else ``motion`` is None (per pose)."""
 
     def __init__(
         self,
@@ -181,6 +243,8 @@ class CellProblem(Problem):
         fd_step: float = 1e-6,
         limits=None,
         tolerance=None,
+        continuity=False,
+        visit=None,
     ):
         if not stations:
             raise ValueError("a cell needs at least one station")
@@ -234,6 +298,12 @@ class CellProblem(Problem):
         r = robot
         self._mid = 0.5 * (r.upper + r.lower)
         self._half = 0.5 * (r.upper - r.lower)
+        self.visit = list(range(len(self.stations))) if visit is None else [int(i) for i in visit]
+        if sorted(self.visit) != list(range(len(self.stations))):
+            raise ValueError("visit must list every station's index once")
+        self.continuity = bool(continuity)
+        #: the motion's pose pairs (:func:`cell_motion`) with ``continuity``, else None
+        self.motion = cell_motion(self.stations, self.slices, self.visit) if self.continuity else None
 
     def __repr__(self):  # Problem's dataclass repr names fields a cell does not have
         names = ", ".join(st.name for st in self.stations)
@@ -342,11 +412,16 @@ class CellProblem(Problem):
             min_margin=self.min_margin,
             smoothing=self.smoothing,
             tool_axis=st.tool_axis,
+            motion=None if self.motion is None else _station_motion(st),
         )
 
     # -- variants (configuration auto) -------------------------------------------------------
-    def _rebuilt(self, specs, limits):
+    def _rebuilt(self, specs, limits, continuity=None, visit=None):
+        """The cell with ``specs`` and ``limits`` (its motion as this one's: same stations and
+        visit, unless ``continuity`` / ``visit`` are given)."""
         p0, free, bounds = self._base_args
+        continuity = self.continuity if continuity is None else continuity
+        visit = self.visit if visit is None and len(specs) == len(self.stations) else visit
         return CellProblem(
             self.robot,
             self.tool,
@@ -361,6 +436,8 @@ class CellProblem(Problem):
             fd_step=self.fd_step,
             limits=limits,
             tolerance=self.station_tolerance,
+            continuity=continuity,
+            visit=visit,
         )
 
     def with_configurations(self, configurations):
@@ -372,7 +449,9 @@ class CellProblem(Problem):
         """Station ``i`` alone in ``configuration``: the base, the stations it is
         ``relative_to`` (their blocks, none of their poses) and its own poses; its own
         constraints (no separation; the design keys only with ``design``: their rows need
-        the continuation of :func:`optimize_cell`, which a screening does not run)."""
+        the continuation of :func:`optimize_cell`, which a screening does not run); per pose
+        (no motion: the screening's feasibility phases have no continuity rows, so it would
+        drop a configuration that the cell's rows make one motion)."""
         chain = [b - 1 for b in self.layout.chains[i]]
         specs, remap = [], {}
         for j in chain:
@@ -385,7 +464,7 @@ class CellProblem(Problem):
         limits = None if self.limits is None else self.limits.subset(chain)
         if limits is not None and not design:
             limits = dataclasses.replace(limits, reach_margin=0.0, min_elbow=0.0, min_wrist=0.0)
-        return self._rebuilt(specs, limits)
+        return self._rebuilt(specs, limits, continuity=False)
 
     def evaluate(self, x, smoothing=None, derivatives=True, reference=None):
         """Every station's poses in its configuration, stacked: ``(BranchResult, base2world)``."""
@@ -458,9 +537,14 @@ class CellProblem(Problem):
 
     def exact(self, x):
         """As :func:`~cellplace.optimize.problem.exact_status`: ``(feasible, worst margin, v, q)``
-        over all poses, each station in its own configuration, the cell constraints included."""
+        over all poses, each station in its own configuration, the cell constraints included;
+        with :attr:`motion` also one motion (:func:`~cellplace.optimize.continuity.motion_ok`,
+        the analysis ``check`` runs on the whole cell)."""
+        from .continuity import motion_ok
+
         ok, worst, res = self._exact_one(x)
-        return bool(ok.all()), float(worst.min()), res.v, res.q
+        feasible = bool(ok.all()) and motion_ok(self, res.q)
+        return feasible, float(worst.min()), res.v, res.q
 
     def pose_ok(self, x) -> np.ndarray:
         """Per pose ``(N,)``: feasible by the exact check (as :meth:`exact`), each station in its configuration."""
@@ -477,14 +561,25 @@ class CellProblem(Problem):
         return out
 
     def feasible_many(self, X, extra=0.0) -> np.ndarray:
-        """Exact feasibility of candidates ``X`` ``(M, k)``: ``(M,)`` bool, batched per station."""
+        """Exact feasibility of candidates ``X`` ``(M, k)``: ``(M,)`` bool, batched per station;
+        with :attr:`motion` a candidate must also be one motion (one analysis per candidate
+        that passed the per-pose checks, each vectorised over the poses)."""
+        from .continuity import motion_ok
+
         X = np.atleast_2d(np.asarray(X, dtype=float))
         out = np.ones(X.shape[0], dtype=bool)
         per_block = max(1, FEASIBLE_BLOCK // self.n_poses)
         for a in range(0, X.shape[0], per_block):
-            oks, _ = self._exact_many(X[a : a + per_block], extra)
+            oks, (results, _) = self._exact_many(X[a : a + per_block], extra)
+            ok_block = np.ones(oks[0].shape[0], dtype=bool)
             for ok in oks:
-                out[a : a + per_block] &= ok.all(axis=1)
+                ok_block &= ok.all(axis=1)
+            if self.motion is not None and ok_block.any():
+                m = ok_block.shape[0]
+                Q = np.concatenate([r.q.reshape(m, -1, 6) for r in results if r is not None], axis=1)
+                for c in np.flatnonzero(ok_block):  # candidates, not poses
+                    ok_block[c] = motion_ok(self, Q[c])
+            out[a : a + per_block] &= ok_block
         return out
 
     def joint_margins(self, extra=0.0) -> np.ndarray:
@@ -535,7 +630,8 @@ def optimize_cell(problem: CellProblem, solver="slsqp", objective="nearest", max
     base, stations = problem.frames_at(res.x)
     per = problem.station_status(res.x)
     configs = [st.configuration for st in problem.stations]
-    return CellResult(res, base, stations, per, all(p[0] for p in per), configs)
+    # every station feasible and, with problem.motion, the whole cell one motion (res.feasible)
+    return CellResult(res, base, stations, per, all(p[0] for p in per) and bool(res.feasible), configs)
 
 
 def _design_stage(problem, first, solver, objective, maxiter, progress):
@@ -784,6 +880,14 @@ def optimize_cell_auto(
                     best = out
     best.choice = ConfigurationChoice(auto, screened, plausible, method, tried)
     return best
+
+
+def _station_motion(st):
+    """A station's own :class:`~cellplace.optimize.continuity.MotionPairs` (its frame moved
+    alone: the tolerance's checks, :meth:`CellProblem.station_problem`)."""
+    from .continuity import MotionPairs
+
+    return MotionPairs.from_grid(*st.grid())
 
 
 def free_indices(names) -> tuple:

@@ -27,6 +27,14 @@ pose set is continuous (all rad, >= 0 is feasible):
   straight position without turning -- the check accepts that, and the nearest continuous
   frame of a top-down job often has one (the M-20iA pallet behind the robot: q5 = 0.03 deg).
 
+* **transfer** -- a cell (:mod:`cellplace.optimize.cell`, ``MotionPairs.transfers``): every
+  step of the visiting order from one station to the next, every joint whose range is under
+  360 deg (its in-limit value ``c`` is unique, ``c`` = ``q`` plus whole turns): it moves at
+  most :data:`TRANSFER` there, ``(S^2 - (c_b - c_a)^2) / (2 S) >= 0``; more than 180 deg is
+  the check's wrap (the short way crosses a stop). Smooth where the chart row is not: the
+  chart of such a joint goes on from the station's own values across the step (no short-way
+  unwrapping there), so a step nearing 180 deg does not flip the next station off the chart.
+
 Joints with a range over 360 deg get no chart/travel rows (their chart may use another
 turn); their wraps, and anything else these rows miss, are caught by the exact check
 (:func:`motion_ok`, the same :func:`cellplace.continuity.continuity` that ``check`` runs).
@@ -46,6 +54,7 @@ from .constraints import _Constraint, _with_t
 
 __all__ = [
     "TRAVEL",
+    "TRANSFER",
     "CHART_EPS",
     "KAPPA",
     "WRIST_SCALE",
@@ -60,6 +69,9 @@ TRAVEL = ct.SMOOTH_TRAVEL
 #: the chart rows keep this much (rad) from a stop (less for a joint whose values spread less):
 #: a value on a +-180 stop may be charted at its other end
 CHART_EPS = 1e-4
+#: largest move (rad) of a joint of less than a turn from one station to the next (cells): below
+#: the check's 180 deg, by about half a degree
+TRANSFER = ct.STOP_TRAVEL - 0.01
 #: the wrist rows' floor of ``u_a . u_b`` (0: q4 turns by at most 90 deg across a close pair)
 KAPPA = ct.WRIST_FLOOR
 #: the wrist rows are divided by this (sin^2 of 10 deg), so that they are of order one near the floor
@@ -70,15 +82,27 @@ def _wrap(x):
     return np.remainder(x + np.pi, 2 * np.pi) - np.pi
 
 
+def _in_limits(x, mid):
+    """The equivalent of ``x`` nearest ``mid`` (the in-limit value of a joint of less than a turn)."""
+    return x - 2 * np.pi * np.floor((x - mid + np.pi) / (2 * np.pi))
+
+
 @dataclass(frozen=True, eq=False)
 class MotionPairs:
     """The pose pairs of a motion: ``index`` ``(N, 2)``, ``operation`` ``(N,)``; ``close``
-    ``(E, 2)`` grid neighbours and steps at one position (each once). The visiting order
-    is the pose order itself (the chart rows)."""
+    ``(E, 2)`` grid neighbours and steps at one position (each once). ``order`` ``(N,)``
+    the visiting order (pose indices; the chart rows and the exact check go along it),
+    or None: the pose order itself (a job; a cell stacks its stations otherwise than it
+    visits them, :mod:`cellplace.optimize.cell`). ``index``, ``operation`` and ``close``
+    index the problem's poses. ``transfers`` ``(S,)`` (a cell; None for a job): the
+    positions in the visiting order where the next station begins (its first pose), the
+    transfer rows' steps."""
 
     index: np.ndarray
     operation: np.ndarray
     close: np.ndarray
+    order: np.ndarray | None = None
+    transfers: np.ndarray | None = None
 
     @classmethod
     def from_grid(cls, index, operation=None):
@@ -110,6 +134,7 @@ def continuity_rows(problem, res, derivatives=True):
     r = problem.robot
     q = res.q
     dq = res.dq if derivatives else None  # (k, N, 6)
+    seq = slice(None) if pairs.order is None else pairs.order  # the visiting order (chart rows)
     half = 0.5 * (r.upper - r.lower)
     mid = 0.5 * (r.upper + r.lower)
     joints = np.flatnonzero(r.upper - r.lower <= 2 * np.pi + 1e-9)
@@ -117,9 +142,17 @@ def continuity_rows(problem, res, derivatives=True):
     gs, Js = [], []
 
     # chart rows: every pose, on one chart along the visiting order (see the module text)
-    ql = q[:, joints]
+    ql = q[seq][:, joints]
+    transfers = pairs.transfers if pairs.transfers is not None and ql.shape[0] else np.zeros(0, int)
+    narrow = (r.upper - r.lower)[joints] < 2 * np.pi - 1e-9  # one in-limit value: transfer rows
     if ql.shape[0]:
         steps = _wrap(np.diff(ql, axis=0))
+        if transfers.size and narrow.any():  # the chart goes on across a transfer (module text)
+            inl = _in_limits(ql[:, narrow], mid[joints][narrow])
+            t = transfers - 1
+            sub = steps[:, narrow]
+            sub[t] = inl[t + 1] - inl[t]
+            steps[:, narrow] = sub
         unwrapped = ql[0] + np.concatenate([np.zeros((1, ql.shape[1])), np.cumsum(steps, axis=0)])
         centre = 0.5 * (unwrapped.max(axis=0) + unwrapped.min(axis=0))
         unwrapped -= 2 * np.pi * np.round((centre - mid[joints]) / (2 * np.pi))
@@ -137,7 +170,7 @@ def continuity_rows(problem, res, derivatives=True):
     g = np.where(still, 0.5 * H, (H * H - e * e) / (2 * H))
     gs.append(g.ravel())
     if derivatives:
-        Js.append((np.where(still, 0.0, -(e / H))[None] * dq[:, :, joints]).reshape(dq.shape[0], -1).T)
+        Js.append((np.where(still, 0.0, -(e / H))[None] * dq[:, seq][:, :, joints]).reshape(dq.shape[0], -1).T)
 
     # travel rows: close pairs
     a, b = pairs.close[:, 0], pairs.close[:, 1]
@@ -159,6 +192,16 @@ def continuity_rows(problem, res, derivatives=True):
         du = np.stack([c5 * c4 * d5 - s5 * s4 * d4, c5 * s4 * d5 + s5 * c4 * d4], -1)  # (k, N, 2)
         ddot = np.einsum("kei,ei->ke", du[:, a], u[b]) + np.einsum("ei,kei->ke", u[a], du[:, b])
         Js.append((ddot / WRIST_SCALE).T)
+
+    # transfer rows: a cell's steps from one station to the next, joints of less than a turn
+    if transfers.size and narrow.any():
+        order = np.arange(q.shape[0]) if pairs.order is None else pairs.order
+        ta, tb, nj = order[transfers - 1], order[transfers], joints[narrow]
+        d = _in_limits(q[tb][:, nj], mid[nj]) - _in_limits(q[ta][:, nj], mid[nj])
+        gs.append(((TRANSFER * TRANSFER - d * d) / (2 * TRANSFER)).ravel())
+        if derivatives:
+            dd = dq[:, tb][:, :, nj] - dq[:, ta][:, :, nj]
+            Js.append((-(d / TRANSFER)[None] * dd).reshape(dq.shape[0], -1).T)
     g = np.concatenate(gs)
     if not derivatives:
         return g, None
@@ -172,8 +215,14 @@ def motion_ok(problem, q):
     if pairs is None:
         return True
     r = problem.robot
+    q = np.asarray(q, dtype=float) if pairs.order is None else np.asarray(q, dtype=float)[pairs.order]
+    idx, op = (
+        (pairs.index, pairs.operation)
+        if pairs.order is None
+        else (pairs.index[pairs.order], pairs.operation[pairs.order])
+    )
     wrist = np.abs(np.sin(r.theta_from_q(q)[:, 4]))
-    return ct.continuity(q, r.lower, r.upper, pairs.index, pairs.operation, None, wrist).continuous
+    return ct.continuity(q, r.lower, r.upper, idx, op, None, wrist).continuous
 
 
 def relaxed(problem):

@@ -111,7 +111,15 @@ def _same_file(a, b):
 def _check_cell(cell, frame, config, as_json, csv_file, report=None):
     """``check`` of a cell job: per station feasible, poses, worst margin; the base pose.
     ``report`` writes ``--junit`` / ``--annotations`` (:func:`..multi.single_job_reports`)."""
-    from ...cell import base_line, cell_check_document, cell_csv_rows, check_cell, refuse_options, station_line
+    from ...cell import (
+        base_line,
+        cell_check_document,
+        cell_csv_rows,
+        check_cell,
+        motion_line,
+        refuse_options,
+        station_line,
+    )
     from ...check import CSV_COLUMNS
     from ...fileio import write_csv
 
@@ -130,6 +138,9 @@ def _check_cell(cell, frame, config, as_json, csv_file, report=None):
             click.secho(station_line(checked, i), fg="green" if checked.verified[i] else "red")
             if not checked.verified[i]:
                 click.echo(f"  {checked.results[i].summary()}")
+        click.secho(
+            motion_line(checked), fg=None if checked.continuous else ("red" if checked.motion_required else "yellow")
+        )
         click.echo(f"{checked.n_feasible}/{checked.n} poses feasible")
     click.get_current_context().exit(EXIT_OK if checked.feasible else EXIT_INFEASIBLE)
 

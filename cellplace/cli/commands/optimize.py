@@ -241,7 +241,7 @@ def _optimize_cell(
     stations' frames free as the job says; the exact check per station decides. The sequence is
     :func:`cellplace.batch.run_cell_optimize` (the same in a batch)."""
     from ...batch import refuse_cell_options, run_cell_optimize
-    from ...cell import base_line, station_line
+    from ...cell import base_line, motion_line, station_line
     from ...units import m_to_mm
 
     refuse_cell_options(cell, config, objective, search, export_formats, update)
@@ -272,6 +272,7 @@ def _optimize_cell(
             click.secho(station_line(after, i), fg="green" if after.verified[i] else "red")
             if not after.verified[i]:
                 click.echo(f"  {after.results[i].summary()}")
+        click.secho(motion_line(after), fg=None if after.continuous else ("red" if after.motion_required else "yellow"))
         click.secho(
             f"feasible: {'yes' if after.feasible else 'NO'} (exact check: {after.n_feasible}/{after.n} poses feasible)",
             fg="green" if after.feasible else "red",
