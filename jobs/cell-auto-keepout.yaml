@@ -6,6 +6,14 @@
 # 40 mm from every other station's (station_gap); elbow and wrist centre stay 60 mm above
 # the floor. At the start the fixture is inside the keep-out and overlaps the tray, so
 # `cellplace check` fails (exit 1); `cellplace optimize` moves the pedestal and the trays.
+# Per pose (`continuity: false`): at its per-pose optimum the conveyor is served in a back
+# configuration, the fixture and the tray in front-up-noflip; going from the conveyor to the
+# fixture the arm swings over (joint 3 turns 224 deg: more than 180 deg from one station to the
+# next, the short way through its stop), and the fixture and the tray straddle the radius where
+# the wrist is straight (it flips between neighbours). With the default (one motion) the local
+# method finds no layout from this start. One-motion layouts exist with every station on one
+# side of the robot (e.g. the base turned by 170 deg, the fixture and the tray beside the
+# conveyor, all front-up-noflip), far from this start: the cell optimiser has no global stage.
 name: cell-auto-keepout
 description: KR 6 R700 sixx on a pedestal; conveyor behind (configuration auto), fixture and tray in front; keep-out, table, floor, station gap
 robot: kuka-kr6-r700-sixx
@@ -17,6 +25,7 @@ base:
   bounds: {x: [-300, 300], y: [-300, 300], a: [-180, 180]}
 optimize:
   objective: nearest
+  continuity: false
   table: {rectangle: [[-800, -800], [800, 800]]}
   keepout: {radius: 220}
   floor: {z: -100, clearance: 60}

@@ -67,8 +67,9 @@ def test_fixed_base_stays_and_stations_move():
 
 
 def test_one_station_cell_gives_the_classic_answer(tmp_path):
-    """A cell judges its stations per pose (continuity off: the cell optimiser has no continuity
-    rows yet, docs/job-files.md), so the classic job it equals is the one with continuity: false."""
+    """Per pose (continuity: false on both sides: with the default the tray's one-motion
+    optimum, 179.6 mm, is found by the job's global stage, which the cell optimiser does not
+    have), the one-station cell and the classic job give the same answer."""
     text = (JOBS / "tray-7x9-kr6-edge.yaml").read_text()
     assert "\noptimize:\n" in text and "continuity" not in text
     classic_path = tmp_path / "classic.yaml"
@@ -76,11 +77,13 @@ def test_one_station_cell_gives_the_classic_answer(tmp_path):
     classic = load_job(classic_path)
     assert not classic.optimize.continuity and load_job(JOBS / "tray-7x9-kr6-edge.yaml").optimize.continuity
     body = text[text.index("box:") :]
-    cell_text = "robot: kuka-kr6-r700-sixx\ntool: {xyz: [0, 0, 120]}\nstations:\n  - name: tray\n" + textwrap.indent(
-        body.replace("  objective: nearest\n  solver: slsqp\n", ""), "    "
-    )
+    station = textwrap.indent(body.replace("  objective: nearest\n  solver: slsqp\n", ""), "    ")
+    head = "robot: kuka-kr6-r700-sixx\ntool: {xyz: [0, 0, 120]}\n"
+    default = parse_cell(head + "stations:\n  - name: tray\n" + station, file=str(tmp_path / "d.yaml"), job_dir=JOBS)
+    assert default.optimize.continuity and default.stations[0].job.optimize.continuity  # on, as a job's
+    cell_text = head + "optimize: {continuity: false}\nstations:\n  - name: tray\n" + station
     cell = parse_cell(cell_text, file=str(tmp_path / "one.yaml"), job_dir=JOBS)
-    assert not cell.stations[0].job.optimize.continuity  # a cell keeps continuity off
+    assert not cell.stations[0].job.optimize.continuity
     a = optimize_job(classic)
     b = optimize_cell_job(cell)
     assert a.feasible and b.feasible
@@ -175,8 +178,13 @@ def test_implausible_station_numbers_are_refused_with_their_key():
     assert err.value.key == "stations[1].frame.xyz[0]"
 
 
-def test_cell_margin_objective_reports_degrees(runner):
-    code, doc = _json(runner, "optimize", str(JOBS / "cell-2-stations-fixed-base.yaml"), "--objective", "margin")
+def test_cell_margin_objective_reports_degrees(runner, tmp_path):
+    # per pose (continuity: false): with the default the margin phase starts from a layout
+    # whose wrist flips (no global stage for cells) and finds no one-motion layout
+    path = tmp_path / "margin.yaml"
+    text = (JOBS / "cell-2-stations-fixed-base.yaml").read_text()
+    path.write_text(text.replace("optimize:\n", "optimize:\n  continuity: false\n", 1))
+    code, doc = _json(runner, "optimize", str(path), "--objective", "margin")
     assert code == 0 and doc["objective"]["name"] == "margin" and doc["objective"]["unit"] == "deg"
     worst = min(s["worst_margin_deg"] for s in doc["stations"])
     assert doc["objective"]["value"] == pytest.approx(worst, abs=1e-6)

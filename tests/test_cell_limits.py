@@ -185,7 +185,10 @@ def _verify_exactly(cell, out):
 
 
 def test_constrained_cell_optimises_to_an_exactly_feasible_layout():
-    cell = _cell(_base(LIMITS, "[x, y, a]"))
+    # per pose (continuity: false): the constraints' exactness is the point here; with the
+    # default the local method finds no one-motion layout from this start (station left's
+    # wrist flips between neighbours at the per-pose optimum; the cell has no global stage)
+    cell = _cell(_base(LIMITS, "[x, y, a]").replace("optimize:\n", "optimize:\n  continuity: false\n", 1))
     before = check_cell(cell)
     assert not before.feasible
     out = optimize_cell_job(cell, tolerance=False)
@@ -290,7 +293,14 @@ def test_auto_greedy_beyond_the_combination_limit():
 
 def test_check_of_an_auto_station_picks_the_best_configuration():
     checked = check_cell(_cell(AUTO))
-    assert checked.feasible and checked.results[1].configuration in (1, 5)
+    assert all(checked.verified) and checked.results[1].configuration in (1, 5)
+    # each station's configuration is chosen alone; the cell's motion is judged after: at the
+    # start joint 3 turns 180.9 deg from front to behind (the short way through its stop)
+    assert not checked.continuous and not checked.feasible
+    (event,) = checked.motion.events
+    assert event.kind == "wrap" and event.joints == (2,) and "between front (2,2) and behind (0,0)" in event.text
+    per_pose = check_cell(_cell("optimize: {continuity: false}\n" + AUTO))
+    assert per_pose.feasible and not per_pose.continuous and per_pose.results[1].configuration in (1, 5)
 
 
 def test_cell_tolerance_is_verified_per_station():

@@ -14,14 +14,21 @@ solver. SI inside (m, rad); no timing.
 
 import json
 import textwrap
+from dataclasses import replace
 
 import numpy as np
 import pytest
+from conftest import JOBS
 
 from cellplace import continuity as ct
+from cellplace import transforms as tf
 from cellplace.cell import cell_problem, check_cell, check_result, optimize_cell_job, parse_cell
 from cellplace.cli import cli
+from cellplace.job import load_job
+from cellplace.optimize import optimize, problem_from_job
+from cellplace.optimize.cell import CellProblem, StationSpec
 from cellplace.optimize.continuity import MotionContinuity, continuity_rows, motion_ok
+from cellplace.optimize.problem import exact_status
 
 HEAD = """\
 robot: kuka-kr6-r700-sixx
@@ -262,3 +269,27 @@ def test_transfer_rows_follow_the_visiting_order():
         assert g[-narrow.size] < 0
     # and the exact check agrees: not one motion in either order
     assert not ab.exact(x)[0] and not ba.exact(x)[0]
+
+
+def test_one_station_motion_is_the_jobs():
+    """A one-station cell with continuity has the job's motion: the same rows (chart, travel,
+    wrist; no transfer), the same Jacobian, the same exact verdict."""
+    tray = load_job(JOBS / "tray-7x9-kr6-edge.yaml")
+    job = problem_from_job(tray)
+    assert job.motion is not None
+    xyz, abc = tf.xyzabc_from_frame(tray.box2world)
+    p0 = np.concatenate([xyz, abc])
+    st = StationSpec("tray", tray.slot2box, tray.configuration, p0, job.var, job.bounds, index=tray.index)
+    one = CellProblem(tray.robot, tray.tool, np.zeros(6), (), np.zeros((0, 2)), [st], job.angle_scale, continuity=True)
+    assert one.motion.transfers.size == 0 and one.motion.order is None
+    np.testing.assert_array_equal(one.motion.close, job.motion.close)
+    free = problem_from_job(replace(tray, optimize=replace(tray.optimize, continuity=False)))
+    x = optimize(free, report_tolerance=False).x  # the per-pose optimum: 7 wrist flips
+    a, _ = job.evaluate(x)
+    b, _ = one.evaluate(x)
+    ga, Ja = continuity_rows(job, a)
+    gb, Jb = continuity_rows(one, b)
+    np.testing.assert_allclose(gb, ga, atol=1e-12)
+    np.testing.assert_allclose(Jb, Ja, atol=1e-10)
+    assert exact_status(job, x)[0] == one.exact(x)[0] is False
+    assert free.motion is None and exact_status(free, x)[0]  # feasible per pose

@@ -96,8 +96,9 @@ def test_base_moves_poses_by_the_inverse_motion(tray):
 
 
 def test_one_station_cell_equals_the_single_station_problem(tray):
-    # the cell problem has no continuity rows (cells keep continuity off): the single-station
-    # problem it equals is the job's with continuity: false (the tray job's default is on)
+    # a CellProblem built without continuity=True is per pose (no motion): the single-station
+    # problem it equals is the job's with continuity: false (the tray job's default is on; the
+    # one-motion case: tests/test_cell_motion.py)
     assert tray.optimize.continuity
     classic = problem_from_job(replace(tray, optimize=replace(tray.optimize, continuity=False)))
     xyz, abc = tf.xyzabc_from_frame(tray.box2world)
