@@ -683,10 +683,13 @@ def cell_verdict_text(out, after):
         if not after.verified[i]
     ]
     failing = after.n - after.n_feasible
+    motion = ""
+    if getattr(after, "motion_required", False) and not after.continuous:  # the cell's motion (optimize: continuity)
+        motion = f"; not one motion: {len(after.motion.events)} break{'s' if len(after.motion.events) != 1 else ''}"
     return (
         f"no feasible placement found from {runs} (not a proof that none exists); best: robot base "
         f"{_frame_short(out.base2world)} with {failing} pose{'s' if failing != 1 else ''} failing "
-        f"(stations not verified: {', '.join(bad)})"
+        f"(stations not verified: {', '.join(bad) or 'none'}){motion}"
     )
 
 

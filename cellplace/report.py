@@ -493,6 +493,9 @@ def cell_report_markdown(cell, out, before, after, plot_files=(), timing=True):
         )
     )
     L.append("")
+    if after.motion is not None:  # the whole cell's motion along the visiting order
+        L.append(f"Motion (every station in visiting order): {after.motion_summary()}")
+        L.append("")
     L.append("## Solver")
     L.append("")
     obj = _objective(r)
@@ -537,6 +540,8 @@ def cell_report_markdown(cell, out, before, after, plot_files=(), timing=True):
                 f"- {s.name}: every pose feasible, but the worst margin is below optimize.min_margin "
                 f"({_f(cell.optimize.min_margin / DEG, 3)} deg)"
             )
+    if after.motion_required and not after.continuous:  # optimize: continuity (a cell's default)
+        failing += [f"- motion: {text}" for text in after.motion.reasons]
     if failing:
         L.append("## Poses still failing")
         L.append("")
