@@ -293,3 +293,26 @@ def test_one_station_motion_is_the_jobs():
     np.testing.assert_allclose(Jb, Ja, atol=1e-10)
     assert exact_status(job, x)[0] == one.exact(x)[0] is False
     assert free.motion is None and exact_status(free, x)[0]  # feasible per pose
+
+
+def test_batch_and_optimize_name_the_cells_motion(runner, tmp_path):
+    """A batch outcome of the ACROSS cell fails on its motion (every pose feasible) and says so
+    first; ``optimize`` of the FLIP cell prints the whole cell's motion line and report.md has it."""
+    from cellplace.batch import outcome_from_cell_check
+
+    outcome = outcome_from_cell_check("across.yaml", check_cell(_cell(ACROSS)))
+    assert outcome.code == 1 and outcome.n_failing == 0
+    assert outcome.failing[0].startswith("motion: wrap of joint 1 between a (1,0) and b (0,0)")
+    assert outcome.summary.startswith("1 motion breaks: wrap of joint 1")
+    off = outcome_from_cell_check("across.yaml", check_cell(_cell(ACROSS, extra=", continuity: false")))
+    assert off.code == 0 and not any(f.startswith("motion:") for f in off.failing)
+    path = tmp_path / "flip.yaml"
+    path.write_text(HEAD + textwrap.dedent(FLIP.format(extra="")))
+    res = runner.invoke(cli, ["optimize", str(path), "--out", str(tmp_path / "out"), "--no-plots"])
+    assert res.exit_code == 0, res.output
+    assert "motion: one motion over 2 stations" in res.output
+    report = (tmp_path / "out" / "report.md").read_text()
+    assert "Motion (every station in visiting order): one motion over 2 stations" in report
+    # the start is feasible per pose but not one motion: check of the file says so (exit 1)
+    res = runner.invoke(cli, ["check", str(path)])
+    assert res.exit_code == 1 and "motion: 3 motion breaks: wrist flip between tray" in res.output
