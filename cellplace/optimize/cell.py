@@ -39,6 +39,14 @@ auto``: :func:`optimize_cell_auto` (each station screened alone, then every comb
 the plausible configurations up to :data:`MAX_COMBINATIONS`, else greedy). Stations with a
 ``tool_axis`` turn q6 in closed form (:class:`~cellplace.optimize.toolaxis.ToolAxis`).
 
+Motion (``continuity``, a cell's default): the stacked poses visited station by station in
+``visit`` (each station's poses in their own order) must form one motion, as a job's
+(:mod:`cellplace.optimize.continuity`): :func:`cell_motion` gives the close pairs of each
+station alone, the visiting order (``MotionPairs.order``) and the steps from one station to
+the next (``MotionPairs.transfers``: the transfer rows); :meth:`CellProblem.exact` and
+:meth:`CellProblem.feasible_many` demand :func:`~cellplace.optimize.continuity.motion_ok`,
+the analysis ``check`` runs on the whole cell (:func:`cellplace.cell.cell_motion`).
+
 SI units (m, rad); no I/O, no cellplace.units.
 """
 
