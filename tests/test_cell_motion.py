@@ -316,3 +316,12 @@ def test_batch_and_optimize_name_the_cells_motion(runner, tmp_path):
     # the start is feasible per pose but not one motion: check of the file says so (exit 1)
     res = runner.invoke(cli, ["check", str(path)])
     assert res.exit_code == 1 and "motion: 3 motion breaks: wrist flip between tray" in res.output
+
+
+def test_a_bad_continuity_value_is_one_line_error(runner, tmp_path):
+    path = tmp_path / "bad.yaml"
+    path.write_text(HEAD + textwrap.dedent(FLIP.format(extra=", continuity: maybe")))
+    res = runner.invoke(cli, ["check", str(path)])
+    assert res.exit_code == 2 and "Traceback" not in res.output
+    (line,) = [ln for ln in res.output.splitlines() if ln.startswith("Error:")]
+    assert str(path) in line and "optimize.continuity" in line
