@@ -638,6 +638,8 @@ def _cell_report(checked):
     summary = f"{checked.n_feasible}/{checked.n} poses feasible over {len(stations)} stations: " + "; ".join(
         f"{st.name} {'ok' if st.feasible else 'NOT feasible'} ({st.n_feasible}/{st.n_poses})" for st in stations
     )
+    if checked.motion_required and not checked.continuous:  # the cell's motion decides too (optimize: continuity)
+        summary = f"{checked.motion_summary()}; {summary}"
     return CellReport(
         feasible=bool(checked.feasible),
         n_poses=int(checked.n),

@@ -325,3 +325,12 @@ def test_a_bad_continuity_value_is_one_line_error(runner, tmp_path):
     assert res.exit_code == 2 and "Traceback" not in res.output
     (line,) = [ln for ln in res.output.splitlines() if ln.startswith("Error:")]
     assert str(path) in line and "optimize.continuity" in line
+
+
+def test_api_report_of_a_cell_names_its_motion():
+    import cellplace as cp
+
+    report = cp.check_job(_cell(ACROSS))
+    assert not report.feasible and all(st.feasible for st in report.stations)
+    assert report.summary.startswith("1 motion breaks: wrap of joint 1 between a (1,0) and b (0,0)")
+    assert cp.check_job(_cell(ACROSS, extra=", continuity: false")).feasible
