@@ -169,8 +169,13 @@ def continuity_rows(problem, res, derivatives=True):
     still = spread < CHART_EPS
     g = np.where(still, 0.5 * H, (H * H - e * e) / (2 * H))
     gs.append(g.ravel())
+    diag = getattr(res, "diag", None) if derivatives else None  # per-pose tool angles (Problem.jacobian)
     if derivatives:
         Js.append((np.where(still, 0.0, -(e / H))[None] * dq[:, seq][:, :, joints]).reshape(dq.shape[0], -1).T)
+        if diag is not None:  # each chart row moves with its own pose's angle (rows in the visiting order)
+            da = np.where(still, 0.0, -(e / H)) * diag.dq[seq][:, joints]
+            poses = np.arange(q.shape[0])[seq]
+            Js[-1] = problem.jacobian(Js[-1], np.repeat(poses, len(joints)), da.ravel())
 
     # travel rows: close pairs
     a, b = pairs.close[:, 0], pairs.close[:, 1]
@@ -179,6 +184,16 @@ def continuity_rows(problem, res, derivatives=True):
     if derivatives:
         dd = dq[:, b][:, :, joints] - dq[:, a][:, :, joints]
         Js.append((-(delta / TRAVEL)[None] * dd).reshape(dq.shape[0], -1).T)
+        if diag is not None:  # a pair's row moves with both poses' angles
+            w = -(delta / TRAVEL)
+            nj = len(joints)
+            Js[-1] = problem.jacobian(
+                Js[-1],
+                np.repeat(b, nj),
+                (w * diag.dq[b][:, joints]).ravel(),
+                np.repeat(a, nj),
+                (-w * diag.dq[a][:, joints]).ravel(),
+            )
 
     # wrist rows: close pairs
     theta = r.theta_from_q(q)
@@ -192,8 +207,15 @@ def continuity_rows(problem, res, derivatives=True):
         du = np.stack([c5 * c4 * d5 - s5 * s4 * d4, c5 * s4 * d5 + s5 * c4 * d4], -1)  # (k, N, 2)
         ddot = np.einsum("kei,ei->ke", du[:, a], u[b]) + np.einsum("ei,kei->ke", u[a], du[:, b])
         Js.append((ddot / WRIST_SCALE).T)
+        if diag is not None:  # the bend vector of each pose of the pair moves with its own angle
+            e4, e5 = diag.dq @ _theta_map(r)[:, 3], diag.dq @ _theta_map(r)[:, 4]
+            da = np.stack([c5 * c4 * e5 - s5 * s4 * e4, c5 * s4 * e5 + s5 * c4 * e4], -1)  # (N, 2)
+            per_a = np.einsum("ei,ei->e", da[a], u[b]) / WRIST_SCALE
+            per_b = np.einsum("ei,ei->e", u[a], da[b]) / WRIST_SCALE
+            Js[-1] = problem.jacobian(Js[-1], a, per_a, b, per_b)
 
     # transfer rows: a cell's steps from one station to the next, joints of less than a turn
+    # (a cell has no per-pose tool angles: no ``diag`` here)
     if transfers.size and narrow.any():
         order = np.arange(q.shape[0]) if pairs.order is None else pairs.order
         ta, tb, nj = order[transfers - 1], order[transfers], joints[narrow]
@@ -205,6 +227,10 @@ def continuity_rows(problem, res, derivatives=True):
     g = np.concatenate(gs)
     if not derivatives:
         return g, None
+    if diag is not None:
+        from scipy import sparse
+
+        return g, sparse.vstack(Js, format="csr")
     return g, np.concatenate(Js, axis=0)
 
 

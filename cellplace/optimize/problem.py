@@ -139,19 +139,30 @@ class Problem:
 
         return self.slot2box @ rz(psi) @ tf.invert(self.tool)
 
-    def jacobian(self, J, pose, per_pose=None):
+    def jacobian(self, J, pose, per_pose=None, pose_b=None, per_pose_b=None):
         """The Jacobian of constraint rows: ``J`` ``(M, frame_size)`` the frame variables' part;
         with a per-pose block, ``pose`` ``(M,)`` the pose each row depends on and ``per_pose``
         ``(M,)`` the row's derivative w.r.t. that pose's angle: a sparse ``(M, k)`` (CSR), one
-        entry per row in the angle columns. Without one, ``J`` itself."""
+        entry per row in the angle columns (two for rows of a pose pair: ``pose_b`` ``(M,)``
+        the second pose, ``per_pose_b`` the derivative w.r.t. its angle; the continuity
+        rows; ``pose`` None: rows of the box frame alone, no angle entries). Without one,
+        ``J`` itself."""
         A = self.layout.angles
         if A is None:
             return J
         from scipy import sparse
 
-        col = A.column[np.asarray(pose, dtype=int)]
-        keep = np.flatnonzero(col >= 0)
-        Ja = sparse.csr_matrix((np.asarray(per_pose, dtype=float)[keep], (keep, col[keep])), shape=(J.shape[0], A.size))
+        rows, cols, vals = [np.zeros(0, dtype=int)], [np.zeros(0, dtype=int)], [np.zeros(0)]
+        for p, d in ((pose, per_pose), (pose_b, per_pose_b)):
+            if p is None:
+                continue
+            col = A.column[np.asarray(p, dtype=int)]
+            keep = np.flatnonzero(col >= 0)
+            rows.append(keep)
+            cols.append(col[keep])
+            vals.append(np.asarray(d, dtype=float)[keep])
+        rows, cols, vals = np.concatenate(rows), np.concatenate(cols), np.concatenate(vals)
+        Ja = sparse.csr_matrix((vals, (rows, cols)), shape=(J.shape[0], A.size))
         return sparse.hstack([sparse.csr_matrix(J), Ja], format="csr")
 
     def gradient(self, g, per_pose=None):
@@ -165,13 +176,18 @@ class Problem:
     def settle_angles(self, x):
         """``x`` with the per-pose angles replaced by the reported ones at its box frame
         (:meth:`~cellplace.optimize.toolaxis.ToolAngleFreedom.best_angles`: the largest
-        worst joint margin per pose), so that ``check`` at the frame reports the same."""
+        worst joint margin per pose; with ``motion``, angles of one motion where the per-pose
+        ones break it, :meth:`~cellplace.optimize.toolaxis.ToolAngleFreedom.motion_angles`),
+        so that ``check`` at the frame reports the same."""
         x = np.array(x, dtype=float)
         A = self.layout.angles
         if A is None:
             return x
+        from .toolaxis import Motion
+
         tcp2base = self.world2base @ self.box2world(x) @ self.slot2box
-        psi = self.tool_angles.best_angles(self.robot, self.configuration, tcp2base, self.tool, self.min_margin)
+        motion = None if self.motion is None else Motion(self.motion.index, self.motion.operation)
+        psi = self.tool_angles.best_angles(self.robot, self.configuration, tcp2base, self.tool, self.min_margin, motion)
         x[self.layout.angle_slice] = psi[A.poses]
         return x
 
@@ -398,7 +414,7 @@ def feasible_many(problem: Problem, X, extra=0.0) -> np.ndarray:
         ok &= design_ok(problem, res)
         ok = ok.reshape(Xb.shape[0], -1).all(axis=1)
         if problem.cell is not None:
-            ok &= _cell_ok(problem, problem.layout.frames(Xb), res)
+            ok &= _cell_ok(problem, problem.layout.frames(Xb), res, Xb)
         if problem.motion is not None and ok.any():
             from .continuity import motion_ok
 
@@ -441,7 +457,7 @@ def exact_status(problem: Problem, x):
     feasible = bool(np.all(reach) and np.all(within) and np.all(margin >= problem.min_margin - 1e-9))
     feasible = feasible and bool(design_ok(problem, res).all())
     if problem.cell is not None:
-        feasible = feasible and bool(_cell_ok(problem, C[None], res)[0])
+        feasible = feasible and bool(_cell_ok(problem, C[None], res, np.asarray(x, dtype=float)[None])[0])
     if feasible and problem.motion is not None:
         from .continuity import motion_ok
 
@@ -449,15 +465,20 @@ def exact_status(problem: Problem, x):
     return feasible, float(margin.min()), res.v, q
 
 
-def _cell_ok(problem, C, res):
+def _cell_ok(problem, C, res, X=None):
     """``(M,)`` bool: the cell constraints (table, keep-out, floor clearance) hold exactly for
-    the box frames ``C`` ``(M, 4, 4)`` and their poses' transform ``res`` (M x N poses)."""
+    the box frames ``C`` ``(M, 4, 4)`` and their poses' transform ``res`` (M x N poses);
+    ``X`` ``(M, k)`` the variables (per-pose tool angles turn the wrist centres)."""
     theta = res.theta.reshape(C.shape[0], -1, 6)
-    return problem.cell.ok(C, theta, _wcp_z(problem, C), problem.robot)
+    return problem.cell.ok(C, theta, _wcp_z(problem, C, X), problem.robot)
 
 
-def _wcp_z(problem, C):
-    """World z ``(M, N)`` of the poses' wrist centres for box frames ``C`` ``(M, 4, 4)``."""
+def _wcp_z(problem, C, X=None):
+    """World z ``(M, N)`` of the poses' wrist centres for box frames ``C`` ``(M, 4, 4)`` (and,
+    with per-pose tool angles, the variables ``X`` ``(M, k)``: the turned targets' centres)."""
+    if X is not None and problem.layout.angles is not None:
+        wcp = (problem._flange2box(np.atleast_2d(X)) @ problem.robot.geometry.B6_inv)[..., :3, 3]  # (M, N, 3)
+        return np.einsum("mj,mnj->mn", C[:, 2, :3], wcp) + C[:, None, 2, 3]
     return np.einsum("mj,nj->mn", C[:, 2, :3], problem._wcp_in_box) + C[:, None, 2, 3]
 
 
@@ -484,5 +505,5 @@ def pose_feasible(problem: Problem, x) -> np.ndarray:
     ok = (res.status != kin.OUT_OF_REACH) & r.within_limits(res.q) & (margin >= problem.min_margin - 1e-9)
     ok &= design_ok(problem, res)
     if problem.cell is not None:  # the box's constraints hold for every pose alike
-        ok &= _cell_ok(problem, C[None], res)[0]
+        ok &= _cell_ok(problem, C[None], res, np.asarray(x, dtype=float)[None])[0]
     return ok
