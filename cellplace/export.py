@@ -873,6 +873,9 @@ def prepare_cell(cell, base2world=None, station2world=None, configurations=None,
                     else "every pose reachable and within limits, not verified (min_margin, design keys or station_gap)"
                 )
                 bad.append(f"station {cell.stations[i].name}: {why}")
+        if checked.motion_required and not checked.continuous:  # optimize: continuity (a cell's default)
+            n = len(checked.motion.events)
+            bad.append(f"not one motion ({n} break{'s' if n != 1 else ''}: {checked.motion.reasons[0]})")
         raise InputError(
             cell.file,
             "stations",
