@@ -11,9 +11,11 @@
 # fixture the arm swings over (joint 3 turns 224 deg: more than 180 deg from one station to the
 # next, the short way through its stop), and the fixture and the tray straddle the radius where
 # the wrist is straight (it flips between neighbours). With the default (one motion) the local
-# method finds no layout from this start. One-motion layouts exist with every station on one
-# side of the robot (e.g. the base turned by 170 deg, the fixture and the tray beside the
-# conveyor, all front-up-noflip), far from this start: the cell optimiser has no global stage.
+# search finds no layout from this start ("not found" from 10 starts over the 2 combinations of
+# configurations). One-motion layouts exist with every station on one side of the robot (e.g.
+# the base turned by 170 deg, the fixture and the tray beside the conveyor, all
+# front-up-noflip), far from this start: the cell's global stage scores its candidates per
+# pose (no motion term yet), so it does not aim at them.
 name: cell-auto-keepout
 description: KR 6 R700 sixx on a pedestal; conveyor behind (configuration auto), fixture and tray in front; keep-out, table, floor, station gap
 robot: kuka-kr6-r700-sixx

@@ -167,8 +167,25 @@ def _pose_subset(problem, count):
             continue
         want = max(1, int(round(count * ni / n)))
         pick = gs.spread_subset(_wcps(problem, st.slot2station), want)
-        specs.append(dataclasses.replace(st, slot2station=st.slot2station[pick]))
-    return problem._rebuilt(specs, limits)
+        specs.append(_station_subset(st, pick))
+    # the score has no motion term: the subset needs no motion pairs (nor could it keep them)
+    return problem._rebuilt(specs, limits, continuity=False)
+
+
+def _station_subset(st, pick):
+    """Station ``st`` with only its poses ``pick``: every per-pose field cut alike (targets,
+    grid indices and operations, the tool-axis freedom)."""
+    more = {}
+    if st.index is not None:
+        more["index"] = np.asarray(st.index)[pick]
+    if st.operation is not None:
+        more["operation"] = np.asarray(st.operation)[pick]
+    if st.tool_axis is not None:
+        ta = st.tool_axis
+        more["tool_axis"] = dataclasses.replace(
+            ta, enabled=ta.enabled[pick], free=ta.free[pick], lo=ta.lo[pick], hi=ta.hi[pick]
+        )
+    return dataclasses.replace(st, slot2station=st.slot2station[pick], **more)
 
 
 def _wcps(problem, slot2station):
