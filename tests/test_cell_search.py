@@ -573,3 +573,26 @@ def test_same_bytes_with_one_and_two_blas_threads():
         assert res.returncode == 0, res.stderr
         outs.append(res.stdout)
     assert outs[0] == outs[1]
+
+
+def test_screening_subset_of_a_one_motion_cell():
+    """The screening cuts each station to a pose subset: every per-pose field must be cut alike
+    (grid indices, operations, tool-axis freedom), with or without the motion (a one-motion
+    cell with 2-D grids crashed here: the grid indices of all poses with the subset's targets)."""
+    from cellplace.optimize.cellsearch import _pose_subset
+
+    cell = load_cell(JOBS / "cell-3-stations.yaml")
+    problem = cell_problem_of(cell)
+    assert problem.motion is not None  # one motion by default
+    sub = _pose_subset(problem, 6)
+    assert sub.n_poses < problem.n_poses and sub.motion is None
+    for st, full in zip(sub.stations, problem.stations):
+        n = st.slot2station.shape[0]
+        index, op = st.grid()
+        assert index.shape == (n, 2) and op.shape == (n,)
+        rows = [np.flatnonzero(np.all(np.isclose(full.slot2station, t), axis=(1, 2)))[0] for t in st.slot2station]
+        np.testing.assert_array_equal(index, full.grid()[0][rows])
+        if full.tool_axis is not None:
+            np.testing.assert_array_equal(st.tool_axis.lo, full.tool_axis.lo[rows])
+    X, sc = cell_starts(problem, SearchSpec(starts=2, candidates=64))
+    assert X.shape[0] >= 1 and np.all(np.isfinite(sc))
