@@ -77,6 +77,7 @@ robot: kuka-kr6-r700-sixx
 tool: {xyz: [10, -5, 100], abc: [5, 0, 0]}
 base:
   frame: {xyz: [100, -50, 20], abc: [30, 0, 0]}
+optimize: {continuity: false}
 order: [b, a, c]
 stations:
 """
@@ -85,6 +86,9 @@ stations:
     + STATION.format(name="c", s=6, frame=_offset_text())
     + "    relative_to: a\n"
 )
+# per pose (continuity: false): the stations are in three configurations on purpose (one branch
+# of each controller's configuration words), and from b (back-up-flip) to a (front-up-noflip)
+# joint 3 turns 184 deg: not one motion (a break, exit 1, with a cell's default)
 
 WORLD = {"a": FA, "b": FB, "c": FC}
 CONFIG = {"a": 0, "b": 5, "c": 6}

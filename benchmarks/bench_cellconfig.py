@@ -1,0 +1,80 @@
+"""Benchmark: ``configuration: auto`` beyond 64 combinations, the single greedy pass against
+the ranked descent (cellplace.optimize.cell.optimize_cell_auto, ``large="greedy"`` /
+``"descent"``), on the track cell of tests/test_cell_config.py: a robot on a linear track
+(base free in x) and four trays, every one ``configuration: auto`` (4 x 4 x 4 x 4 plausible
+combinations), where no single-station change from the stations' solo choices is feasible.
+
+Two local methods per combination: ``local`` (:func:`optimize_cell` from the start frames)
+and ``search`` (the cell's search as ``cellplace optimize`` runs it, here with 2 starts and
+256 candidates to keep the run short). Prints per method the seconds, the combinations
+optimised, feasible or not, the distance to the start and the ratio new/old. Asserts
+nothing (figures depend on the machine and its load).
+
+    python3 benchmarks/bench_cellconfig.py [--local-only]
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import os
+import time
+
+import _common  # noqa: F401  (before numpy: one thread, the checkout on sys.path)
+
+CELL = """\
+robot: kuka-kr6-r700-sixx
+tool: {xyz: [0, 0, 120]}
+base:
+  frame: {xyz: [0, 0, 0]}
+  variables: [x]
+  bounds: {x: [-600, 600]}
+stations:
+"""
+TRAYS = [(-450, 50), (-350, 0), (-250, 500), (-350, 600)]
+
+
+def _text():
+    rows = [
+        f"  - name: t{i + 1}\n    box: {{layout: grid, counts: [2, 2], spacing: [50, 50]}}\n"
+        f"    tcp2slot: {{abc: [0, 180, 0]}}\n    configuration: auto\n    frame: {{xyz: [{x}, {y}, 0]}}\n"
+        for i, (x, y) in enumerate(TRAYS)
+    ]
+    return CELL + "".join(rows)
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--local-only", action="store_true", help="skip the runs with the cell's search")
+    args = ap.parse_args()
+    from cellplace.cell import cell_problem, check_cell, parse_cell
+    from cellplace.job import SearchSpec
+    from cellplace.optimize.cell import optimize_cell_auto
+    from cellplace.optimize.cellsearch import _search
+
+    cell = parse_cell(_text(), file="track.yaml")
+    problem = cell_problem(cell)
+    budget = dataclasses.replace(SearchSpec(), starts=2, candidates=256)
+    locals_ = {"local": None, "search": lambda p, s, o, m, pr: _search(p, s, o, m, pr, budget)}
+    if args.local_only:
+        del locals_["search"]
+    print(f"load average {os.getloadavg()[0]:.2f} (figures are noisy on a loaded machine)")
+    print(
+        f"{'local':8s} {'method':8s} {'seconds':>8s} {'combos':>6s} {'feasible':>8s} {'verified':>8s} {'dist mm':>8s}"
+    )
+    for name, local in locals_.items():
+        secs = {}
+        for large in ("greedy", "descent"):
+            t0 = time.perf_counter()
+            out = optimize_cell_auto(problem, [True] * 4, large=large, local=local)
+            secs[large] = time.perf_counter() - t0
+            ok = check_cell(cell, out.base2world, out.station2world, out.configurations).feasible
+            print(
+                f"{name:8s} {large:8s} {secs[large]:8.2f} {len(out.choice.tried):6d} {str(out.feasible):>8s}"
+                f" {str(ok):>8s} {1e3 * out.result.distance:8.1f}   {out.configurations} {out.choice.stopped}"
+            )
+        print(f"{name:8s} ratio descent/greedy {secs['descent'] / secs['greedy']:.2f}")
+
+
+if __name__ == "__main__":
+    main()
