@@ -285,10 +285,14 @@ def test_auto_greedy_beyond_the_combination_limit():
     cell = _cell(AUTO.replace("frame: {xyz: [350, -50, 0]}", "configuration: auto\n    frame: {xyz: [350, -50, 0]}"))
     problem = cell_problem(cell)
     full = optimize_cell_auto(problem, [True, True])
-    greedy = optimize_cell_auto(problem, [True, True], max_combinations=1)
+    greedy = optimize_cell_auto(problem, [True, True], max_combinations=1, large="greedy")
     assert full.choice.method == "exhaustive" and greedy.choice.method == "greedy"
     assert greedy.feasible and len(greedy.choice.tried) < len(full.choice.tried)
     assert greedy.configurations[1] in (1, 3, 5, 7)
+    # the default beyond the limit: the ranked descent (tests/test_cell_config.py), as good here
+    descent = optimize_cell_auto(problem, [True, True], max_combinations=1)
+    assert descent.choice.method == "descent" and descent.feasible
+    assert descent.result.distance <= greedy.result.distance + 1e-9
 
 
 def test_check_of_an_auto_station_picks_the_best_configuration():

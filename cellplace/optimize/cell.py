@@ -36,7 +36,9 @@ solve without them, :func:`_design_stage`) and in the exact checks. A requested 
 (``tolerance``, each station's frame moved alone) is designed for by the allowances'
 fixed-point loop (:func:`_tolerance_stage`) and verified per station. ``configuration:
 auto``: :func:`optimize_cell_auto` (each station screened alone, then every combination of
-the plausible configurations up to :data:`MAX_COMBINATIONS`, else greedy). Stations with a
+the plausible configurations up to :data:`MAX_COMBINATIONS`, else the ranked descent: estimates
+over sampled layouts, a few starts, coordinate descent, at most :data:`AUTO_BUDGET` cell
+optimisations). Stations with a
 ``tool_axis`` turn q6 in closed form (:class:`~cellplace.optimize.toolaxis.ToolAxis`).
 
 Motion (``continuity``, a cell's default): the stacked poses visited station by station in
@@ -814,7 +816,7 @@ ESTIMATE_LAYOUTS = 512
 #: the estimate's poses over all stations (a spread subset, at least one per station)
 ESTIMATE_POSES = 48
 #: the most (partial) combinations the estimate keeps per station added (a beam beyond it)
-ESTIMATE_BEAM = 4096
+ESTIMATE_BEAM = 512
 
 
 @dataclasses.dataclass
@@ -965,6 +967,8 @@ def optimize_cell_auto(
     combination (default :func:`optimize_cell`; the global stage passes its own)."""
     import itertools
 
+    if large not in ("descent", "greedy"):
+        raise ValueError(f"large must be 'descent' or 'greedy', not {large!r}")
     limit = MAX_COMBINATIONS if max_combinations is None else int(max_combinations)
     budget = AUTO_BUDGET if budget is None else max(1, int(budget))
     auto = [bool(a) for a in auto]
