@@ -61,6 +61,7 @@ __all__ = [
     "close_pairs",
     "continuity",
     "motion_penalty",
+    "step_flip_penalty",
 ]
 
 DEG = np.pi / 180
@@ -383,3 +384,24 @@ def motion_penalty(q, theta, lower, upper, margins, close, travel=SMOOTH_TRAVEL)
     for part in parts:
         out += np.sum(part, axis=1)
     return out
+
+
+def step_flip_penalty(q, theta, steps, swing=FLIP_SWING, flip_q5=FLIP_Q5):
+    """Wrist-flip part of a score for steps that are not close pairs (a cell's move from one
+    station to the next, a change of row): ``(M,)`` (rad^2, >= 0) for the exact joints ``q``
+    ``(M, N, 6)`` and DH angles ``theta`` (same shape) of ``M`` candidates; ``steps`` ``(E, 2)``
+    pose pairs. The check's rule (:func:`continuity`): q4 or q6 moving more than ``swing`` the
+    short way while the wrist is within ``flip_q5`` of straight at either end is a flip; the
+    penalty is ``(move - swing)^2`` there, so 0 where no such step flips. (Close pairs are
+    :func:`motion_penalty`'s wrist term.)"""
+    q = np.asarray(q, dtype=float)
+    steps = np.asarray(steps, dtype=int).reshape(-1, 2)
+    out = np.zeros(q.shape[0])
+    if steps.shape[0] == 0 or q.shape[1] == 0:
+        return out
+    a, b = steps[:, 0], steps[:, 1]
+    wrist = np.abs(np.sin(np.asarray(theta, dtype=float)[:, :, 4]))  # (M, N)
+    near = (wrist[:, a] < np.sin(flip_q5)) | (wrist[:, b] < np.sin(flip_q5))  # (M, E)
+    move = np.abs(_wrapped(q[:, b][:, :, [3, 5]] - q[:, a][:, :, [3, 5]]))  # (M, E, 2)
+    over = np.maximum(move - swing, 0.0)
+    return np.sum(np.where(near[:, :, None], over * over, 0.0).reshape(q.shape[0], -1), axis=1)

@@ -6,16 +6,13 @@
 # 40 mm from every other station's (station_gap); elbow and wrist centre stay 60 mm above
 # the floor. At the start the fixture is inside the keep-out and overlaps the tray, so
 # `cellplace check` fails (exit 1); `cellplace optimize` moves the pedestal and the trays.
-# Per pose (`continuity: false`): at its per-pose optimum the conveyor is served in a back
-# configuration, the fixture and the tray in front-up-noflip; going from the conveyor to the
-# fixture the arm swings over (joint 3 turns 224 deg: more than 180 deg from one station to the
-# next, the short way through its stop), and the fixture and the tray straddle the radius where
-# the wrist is straight (it flips between neighbours). With the default (one motion) the local
-# search finds no layout from this start ("not found" from 10 starts over the 2 combinations of
-# configurations). One-motion layouts exist with every station on one side of the robot (e.g.
-# the base turned by 170 deg, the fixture and the tray beside the conveyor, all
-# front-up-noflip), far from this start: the cell's global stage scores its candidates per
-# pose (no motion term yet), so it does not aim at them.
+# One motion (the default): the per-pose optimum (73.0 mm from the start, `continuity: false`)
+# serves the conveyor in a back configuration and the fixture and the tray in front-up-noflip;
+# going from the conveyor to the fixture the arm swings over (joint 3 turns 224 deg, the short
+# way through its stop) and the fixture and the tray straddle the radius where the wrist is
+# straight (it flips between neighbours). The global stage, whose score has the motion term,
+# finds a one-motion layout 260 mm from the start instead (largest move from one station to
+# the next 179.4 deg, joint 3, conveyor -> fixture).
 name: cell-auto-keepout
 description: KR 6 R700 sixx on a pedestal; conveyor behind (configuration auto), fixture and tray in front; keep-out, table, floor, station gap
 robot: kuka-kr6-r700-sixx
@@ -27,7 +24,6 @@ base:
   bounds: {x: [-300, 300], y: [-300, 300], a: [-180, 180]}
 optimize:
   objective: nearest
-  continuity: false
   table: {rectangle: [[-800, -800], [800, 800]]}
   keepout: {radius: 220}
   floor: {z: -100, clearance: 60}

@@ -288,7 +288,7 @@ def test_score_of_one_station_equals_the_single_job_scorer():
     st = problem.stations[0]
     P = np.tile(st.p0, (X.shape[0], 1))
     P[:, list(st.free)] = X
-    ref = gs.score_candidates(
+    args = (
         problem.robot,
         st.configuration,
         st.slot2station @ tf.invert(problem.tool),
@@ -296,19 +296,51 @@ def test_score_of_one_station_equals_the_single_job_scorer():
         P,
         problem.joint_margins(),
     )
+    # one motion (the default): the job's scorer with the station's close pairs
+    assert problem.motion is not None and problem.motion.order is None
+    ref = gs.score_candidates(*args, close=problem.motion.close)
+    # plus the check's wrist flips on the steps that are not close pairs (the row changes),
+    # which the job's scorer leaves out
+    from cellplace import continuity as ct
+
+    res = problem._exact_many(X)[1][0][0]
+    q = res.q.reshape(len(X), -1, 6)
+    n = q.shape[1]
+    seq = np.stack([np.arange(n - 1), np.arange(1, n)], -1)
+    close = {tuple(p) for p in problem.motion.close.tolist()}
+    steps = np.array([p for p in seq.tolist() if tuple(p) not in close])
+    assert len(steps) == 3  # a 4 x 5 grid: the three row changes
+    ref = ref + ct.step_flip_penalty(q, problem.robot.theta_from_q(q), steps)
     got = score_cells(problem, X)
     assert np.allclose(got, ref, rtol=1e-10, atol=1e-15)
     assert (ref > 0).any() and (ref == 0).any()  # the samples see both kinds
+    # per pose
+    per_pose = problem._rebuilt(problem.stations, problem.limits, continuity=False)
+    ref0 = gs.score_candidates(*args)
+    assert np.allclose(score_cells(per_pose, X), ref0, rtol=1e-10, atol=1e-15)
+    assert (ref > ref0).any()  # the motion term counts on some samples
 
 
 def test_score_is_zero_exactly_where_the_exact_check_passes_and_ignores_blocking():
+    """Per pose (continuity off) the score is 0 exactly where the exact check passes; with the
+    motion (the default) 0 still implies the exact check (motion included), the motion term
+    only adds, and it is 0 where the per-pose score is 0 and the pose set is one motion
+    with room (the continuity rows' margins: some such samples exist)."""
+    from cellplace.optimize.cell import CellProblem
+
     problem = cell_problem_of(load_cell(CELL3))
+    assert problem.motion is not None
+    per_pose = problem._rebuilt(problem.stations, problem.limits, continuity=False)
     X = _box_samples(problem, 600, seed=5)
+    s0 = score_cells(per_pose, X)
+    assert np.array_equal(s0 == 0, per_pose.feasible_many(X))
+    assert 0 < int((s0 == 0).sum()) < len(s0)
     s = score_cells(problem, X)
-    assert np.array_equal(s == 0, problem.feasible_many(X))
-    assert 0 < int((s == 0).sum()) < len(s)
+    assert np.all(s >= s0) and np.all(problem.feasible_many(X)[s == 0])
+    assert int((s == 0).sum()) > 0 and int((s > s0).sum()) > 0  # the samples see both kinds
     assert np.array_equal(s, score_cells(problem, X, block_poses=60))  # 1 candidate per block
     assert np.array_equal(s[7:9], score_cells(problem, X[7:9]))
+    assert isinstance(problem, CellProblem)
 
 
 def test_cell_constraints_count_in_the_score():
@@ -330,8 +362,12 @@ def test_cell_constraints_count_in_the_score():
     _, (_, sl) = problem._exact_many(X)
     pen = _slack_penalty(sl, len(X))
     s = score_cells(problem, X)
-    assert np.array_equal(s == 0, problem.feasible_many(X))
-    assert (pen > 0).any() and (s >= pen).all()
+    # one motion (the default): 0 implies the exact check; per pose: 0 exactly where it passes
+    assert np.all(problem.feasible_many(X)[s == 0])
+    per_pose = problem._rebuilt(problem.stations, problem.limits, continuity=False)
+    s0 = score_cells(per_pose, X)
+    assert np.array_equal(s0 == 0, per_pose.feasible_many(X))
+    assert (pen > 0).any() and (s0 >= pen).all() and (s >= s0).all()
 
 
 def test_starts_are_distinct_in_bounds_deterministic_and_not_the_start():

@@ -420,3 +420,25 @@ def test_pallet_edge_the_per_pose_optimum_is_one_motion():
     problem = problem_from_job(strict)
     X, scores = search_starts(problem, strict.optimize.search)
     assert len(X) and np.all(feasible_many(problem, X[scores == 0])) and (scores == 0).any()
+
+
+def test_step_flip_penalty_by_hand():
+    """(move - 90 deg)^2 where q4/q6 move more than 90 deg with the wrist within 10 deg of
+    straight at either end (the check's flip rule); 0 otherwise."""
+    from cellplace.continuity import step_flip_penalty
+
+    d = np.pi / 180
+    q = np.zeros((4, 2, 6))
+    theta = np.zeros((4, 2, 6))
+    theta[:, :, 4] = 30 * d  # a bent wrist: no flip whatever q4 does
+    q[0, 1, 3] = 180 * d
+    theta[1, 0, 4] = 5 * d  # near straight at one end, q4 swings 180 deg the short way
+    theta[1, 1, 4] = 40 * d
+    q[1, 1, 3] = 180 * d
+    theta[2, 0, 4] = 5 * d  # near straight, but q6 moves 80 deg only
+    q[2, 1, 5] = 80 * d
+    theta[3, :, 4] = 2 * d  # near straight, q6 from 170 to -170 deg: 20 deg the short way
+    q[3, 0, 5], q[3, 1, 5] = 170 * d, -170 * d
+    got = step_flip_penalty(q, theta, [[0, 1]])
+    np.testing.assert_allclose(got, [0.0, (90 * d) ** 2, 0.0, 0.0], atol=1e-15)
+    assert step_flip_penalty(q, theta, np.zeros((0, 2), int)).tolist() == [0.0] * 4

@@ -67,6 +67,7 @@ import time
 
 import numpy as np
 
+from .. import continuity as ct
 from .. import search as gs
 from .. import transforms as tf
 from ..job import SearchSpec
@@ -121,8 +122,13 @@ def score_cells(problem, X, margins=None, block_poses=BLOCK_POSES) -> np.ndarray
     (unsmoothed) virtual transform in its own configuration (``tool_axis`` stations with q6
     turned as in the exact check), ``v^2 + lateral^2`` plus the squared
     :func:`~cellplace.search.limit_violation` beyond ``margins`` (default the optimiser's,
-    :meth:`CellProblem.joint_margins`), plus the squared negative cell slacks. 0: every
-    pose feasible (with the margins) and every cell constraint kept. Candidates are solved
+    :meth:`CellProblem.joint_margins`), plus the squared negative cell slacks, plus (a cell
+    with a motion) :func:`cellplace.continuity.motion_penalty` of the exact joints in the
+    visiting order with each station's close pairs and
+    :func:`cellplace.continuity.step_flip_penalty` of the other steps of the visiting order
+    (from one station to the next, row changes). 0: every pose feasible (with the
+    margins), every cell constraint kept and (with a motion) the continuity rows held, so
+    one motion by the exact check too. Candidates are solved
     in blocks of about ``block_poses`` poses; a candidate's score does not depend on the
     blocking."""
     X = np.atleast_2d(np.asarray(X, dtype=float))
@@ -133,17 +139,37 @@ def score_cells(problem, X, margins=None, block_poses=BLOCK_POSES) -> np.ndarray
     r = problem.robot
     margins = problem.joint_margins() if margins is None else np.broadcast_to(np.asarray(margins, float), (6,))
     per = max(1, int(block_poses) // max(problem.n_poses, 1))
+    motion = getattr(problem, "motion", None)
+    if motion is not None:  # the motion term: every pose of a candidate in the visiting order
+        order = np.arange(problem.n_poses) if motion.order is None else np.asarray(motion.order, dtype=int)
+        where = np.empty_like(order)
+        where[order] = np.arange(order.size)  # stacked pose -> its place in the visiting order
+        close = where[np.asarray(motion.close, dtype=int).reshape(-1, 2)]
+        n = order.size
+        seq = np.stack([np.arange(n - 1), np.arange(1, n)], -1) if n > 1 else np.zeros((0, 2), int)
+        known = {tuple(sorted(p)) for p in close.tolist()}
+        steps = seq[[tuple(s) not in known for s in seq.tolist()]].reshape(-1, 2)  # transfers, row changes
     for a in range(0, M, per):
         Xb = X[a : a + per]
         m = Xb.shape[0]
         _, (results, slacks) = problem._exact_many(Xb)
+        qs = []
         for res in results:  # stations in stacking order: a fixed order of the additions
             if res is None:
                 continue
             viol = gs.limit_violation(res.q, r.lower, r.upper, margins)
             per_pose = res.v * res.v + res.lateral * res.lateral + np.sum(viol * viol, axis=-1)
             out[a : a + m] += np.sum(per_pose.reshape(m, -1), axis=1)
+            qs.append(res.q.reshape(m, -1, 6))
         out[a : a + m] += _slack_penalty(slacks, m)
+        if motion is not None and qs:
+            # as a job's score (cellplace.search.score_candidates with close pairs): chart along
+            # the whole cell's visiting order (a transfer through a stop leaves the chart),
+            # travel and wrist-flip terms of each station's close pairs; 0 also means one motion
+            q = np.concatenate(qs, axis=1)[:, order]
+            theta = r.theta_from_q(q)
+            out[a : a + m] += ct.motion_penalty(q, theta, r.lower, r.upper, margins, close)
+            out[a : a + m] += ct.step_flip_penalty(q, theta, steps)  # the check's flips on the other steps
     return out
 
 
@@ -168,7 +194,7 @@ def _pose_subset(problem, count):
         want = max(1, int(round(count * ni / n)))
         pick = gs.spread_subset(_wcps(problem, st.slot2station), want)
         specs.append(_station_subset(st, pick))
-    # the score has no motion term: the subset needs no motion pairs (nor could it keep them)
+    # the screening has no motion term (a subset's pairs would not be neighbours): the full score has it
     return problem._rebuilt(specs, limits, continuity=False)
 
 
