@@ -60,6 +60,8 @@ __all__ = [
     "neighbour_pairs",
     "close_pairs",
     "continuity",
+    "continuous_many",
+    "analysis_pairs",
     "motion_penalty",
 ]
 
@@ -304,6 +306,119 @@ def continuity(
             )
             events.append(Event("wrap", i, k, (int(j),), (float(travel[e, j]),), text))
     return Continuity(q=c, within=within, step_travel=step_travel, pairs=pairs, pair_travel=pair_travel, events=events)
+
+
+def analysis_pairs(index, operation=None):
+    """The pairs :func:`continuity` analyses, each once: ``(a (E,), b (E,), close (E,) bool)``
+    (steps of the visiting order and grid neighbours; ``close``: grid neighbours and two
+    operations at one position). They depend on the grid only: compute them once per job."""
+    index = np.asarray(index, dtype=int).reshape(-1, 2)
+    n = index.shape[0]
+    operation = np.zeros(n, dtype=int) if operation is None else np.asarray(operation, dtype=int).reshape(n)
+    seq = np.stack([np.arange(n - 1), np.arange(1, n)], axis=-1) if n > 1 else np.zeros((0, 2), int)
+    all_pairs = _unique_pairs(np.concatenate([seq, neighbour_pairs(index, operation)]), max(n, 1))
+    a, b = all_pairs[:, 0], all_pairs[:, 1]
+    same_pos = np.all(index[a] == index[b], axis=1)
+    dist = np.abs(index[a] - index[b]).sum(axis=1)
+    return a, b, same_pos | ((dist == 1) & (operation[a] == operation[b]))
+
+
+#: :func:`continuous_many` decides a candidate itself only when every compared quantity is at
+#: least this far (rad, or |sin| for the wrist) from its threshold; else the full analysis decides
+FAST_MARGIN = 1e-9
+
+
+def continuous_many(
+    Q,
+    lower,
+    upper,
+    index=None,
+    operation=None,
+    wrist=None,
+    wrap_travel=WRAP_TRAVEL,
+    flip_swing=FLIP_SWING,
+    flip_q5=FLIP_Q5,
+    pairs=None,
+):
+    """``(M,)`` bool: ``continuity(Q[m], ...).continuous`` for each of ``M`` joint sets ``Q``
+    ``(M, N, 6)`` (rad, visiting order), vectorised over the candidates (the optimiser's exact
+    check of many frames). Arguments as :func:`continuity`; ``wrist`` ``(M, N)``; ``pairs``
+    :func:`analysis_pairs` of ``index`` and ``operation`` (computed here if None).
+
+    The same verdict as :func:`continuity`, by the same chart: a narrow joint's chart is its
+    nearest-middle equivalents; a wide joint's greedy chart from an in-limit start that needs
+    no forced jump is ``start + cumsum(short steps)`` snapped to exact equivalents (the same
+    expression as :func:`_greedy`), and when such a start exists the full analysis picks one
+    of them (fewest jumps first), whose travels differ from any other's only by rounding.
+    When every in-limit start of a wide joint needs a forced jump, the chart has one, and the
+    step there travels more than 180 deg: a wrap (decided here too). A candidate with a step,
+    travel or wrist value within :data:`FAST_MARGIN` of its threshold is decided by
+    :func:`continuity` itself (one call each).
+    """
+    Q = np.asarray(Q, dtype=float)
+    m, n = Q.shape[0], Q.shape[1]
+    Q = Q.reshape(m, n, 6)
+    lower = np.asarray(lower, dtype=float).reshape(6)
+    upper = np.asarray(upper, dtype=float).reshape(6)
+    if index is None:
+        index = np.stack([np.zeros(n, int), np.arange(n)], -1)
+    index = np.asarray(index, dtype=int).reshape(n, 2)
+    operation = np.zeros(n, dtype=int) if operation is None else np.asarray(operation, dtype=int).reshape(n)
+    if pairs is None:
+        pairs = analysis_pairs(index, operation)
+    out = np.ones(m, dtype=bool)
+    if m == 0 or n <= 1:
+        return out
+    c = _nearest_middle(Q, lower, upper)
+    undecided = np.zeros(m, dtype=bool)
+    jumped = np.zeros(m, dtype=bool)  # a forced jump of a wide joint: a wrap (decided)
+    wide = np.flatnonzero(upper - lower >= 2 * np.pi - 1e-12)
+    if wide.size:  # vectorised over candidates, wide joints and their starts
+        lo, hi = lower[wide][:, None], upper[wide][:, None]  # (J, 1)
+        q = np.moveaxis(Q[:, :, wide], 2, 1)  # (M, J, N)
+        starts = c[:, 0, wide][:, :, None] + 2 * np.pi * np.arange(-3, 4)  # (M, J, 7)
+        valid = (starts >= lo - 1e-12) & (starts <= hi + 1e-12)
+        steps = _wrapped(np.diff(q, axis=2))  # (M, J, N - 1)
+        cum = np.concatenate([np.zeros((m, wide.size, 1)), np.cumsum(steps, axis=2)], axis=2)
+        g = starts[..., None] + cum[:, :, None, :]  # (M, J, 7, N)
+        g = q[:, :, None] + (2 * np.pi) * np.round((g - q[:, :, None]) * (0.5 / np.pi))
+        inside = (g >= lo[..., None] - 1e-12) & (g <= hi[..., None] + 1e-12)
+        ok = valid & inside.all(axis=3)  # (M, J, 7): the starts without a forced jump
+        has = ok.any(axis=2)
+        # every in-limit start needs a forced jump: the chart the full analysis picks has one, at
+        # the first pose its start leaves the limits, where the step of the visiting order
+        # travels 2 pi - |short step| > pi: a wrap (unless that short step is within the margin of pi)
+        first = np.argmax(~inside, axis=3)  # (M, J, 7)
+        s_at = np.take_along_axis(steps, np.maximum(first - 1, 0), axis=2)
+        sure = (first >= 1) & (np.abs(s_at) < np.pi - FAST_MARGIN)
+        jumped = (~has & valid.any(axis=2) & (sure | ~valid).all(axis=2)).any(axis=1)
+        undecided = ~has.all(axis=1)
+        k = np.argmax(ok, axis=2)  # (M, J)
+        c[:, :, wide] = np.moveaxis(np.take_along_axis(g, k[:, :, None, None], axis=2)[:, :, 0], 1, 2)
+    given = wrist is not None
+    wrist = np.asarray(wrist, dtype=float).reshape(m, n) if given else np.abs(np.sin(c[:, :, 4]))
+    a, b, close = pairs
+    travel = np.abs(c[:, b] - c[:, a])  # (M, E, 6)
+    limit = np.where(close, wrap_travel, STOP_TRAVEL)[None, :, None] + 1e-12
+    wrap = travel > limit
+    s = np.sin(flip_q5)
+    near = wrist < s
+    swing = travel[:, :, [3, 5]] > flip_swing
+    near_ab = near[:, a] | near[:, b]
+    broken = (wrap.any(axis=2) | (swing.any(axis=2) & near_ab)).any(axis=1)
+    # closeness to a threshold: the full analysis decides (its chart may differ by rounding)
+    tight = (np.abs(travel - limit) < FAST_MARGIN).any(axis=(1, 2))
+    swing_tight = np.abs(travel[:, :, [3, 5]] - flip_swing) < FAST_MARGIN
+    tight |= swing_tight.any(axis=(1, 2))
+    w_tight = np.abs(wrist - s) < FAST_MARGIN
+    tight |= ((w_tight[:, a] | w_tight[:, b]) & (swing | swing_tight).any(axis=2)).any(axis=1)
+    undecided = (undecided | tight) & ~jumped
+    out = ~broken & ~jumped
+    for i in np.flatnonzero(undecided):  # rare: the full analysis, one candidate at a time
+        out[i] = continuity(
+            Q[i], lower, upper, index, operation, None, wrist[i] if given else None, wrap_travel, flip_swing, flip_q5
+        ).continuous
+    return out
 
 
 def close_pairs(index, operation=None):

@@ -420,3 +420,105 @@ def test_pallet_edge_the_per_pose_optimum_is_one_motion():
     problem = problem_from_job(strict)
     X, scores = search_starts(problem, strict.optimize.search)
     assert len(X) and np.all(feasible_many(problem, X[scores == 0])) and (scores == 0).any()
+
+
+# -- continuous_many: the same verdict as continuity(), vectorised over candidates ------------
+
+LIMITS = {
+    "l180": L180,
+    "kr6": KR6,
+    "narrow": (np.array([-170, -120, -100, -150, -120, -170]) * DEG, np.array([170, 60, 150, 150, 120, 170]) * DEG),
+    "wide": (np.array([-185, -190, -120, -350, -125, -360]) * DEG, np.array([185, 45, 156, 350, 125, 360]) * DEG),
+}
+
+
+def _random_case(rng, limits):
+    """Joint sets ``(M, N, 6)`` of a random grid (one or two operations): random walks with
+    small steps, sometimes a big step (a wrap), values pushed onto or near the stops (exactly
+    at +-180 too), q5 near 0 with q4/q6 swings (flips), or wrapped into (-pi, pi]."""
+    lo, hi = limits
+    nx, ny, n_op = int(rng.integers(1, 6)), int(rng.integers(1, 6)), int(rng.integers(1, 3))
+    k, l_ = np.meshgrid(np.arange(nx), np.arange(ny), indexing="ij")
+    pos = np.stack([k.ravel(), l_.ravel()], -1)
+    index = np.repeat(pos, n_op, axis=0)
+    operation = np.tile(np.arange(n_op), len(pos))
+    n = index.shape[0]
+    m = 24
+    scale = rng.choice([2.0, 10.0, 40.0]) * DEG
+    steps = rng.normal(0.0, scale, (m, n, 6))
+    big = rng.random((m, n, 6)) < rng.choice([0.0, 0.02, 0.1])
+    steps[big] += rng.choice([-1, 1], big.sum()) * rng.uniform(90, 300, big.sum()) * DEG
+    mid, half = 0.5 * (lo + hi), 0.5 * (hi - lo)
+    q = mid + rng.uniform(-1, 1, (m, 1, 6)) * half + np.cumsum(steps, axis=1)
+    kind = rng.integers(0, 5)
+    if kind == 1:  # onto the stops, exactly
+        at = rng.random((m, n, 6)) < 0.3
+        q = np.where(at, np.where(rng.random((m, n, 6)) < 0.5, lo, hi), q)
+    elif kind == 2:  # near the stops
+        at = rng.random((m, n, 6)) < 0.3
+        q = np.where(at, hi - rng.uniform(-2, 2, (m, n, 6)) * DEG, q)
+    elif kind == 3:  # a straight wrist with q4 and q6 swinging
+        q[:, :, 4] = rng.uniform(-15, 15, (m, n)) * DEG
+        flip = rng.random((m, n)) < 0.2
+        q[:, :, 3] += np.cumsum(flip, axis=1) * np.pi
+        q[:, :, 5] -= np.cumsum(flip, axis=1) * np.pi
+    elif kind == 4:  # every joint at +-180 (the paper robot's q4): exactly, both signs
+        q[:, :, 3] = np.where(rng.random((m, n)) < 0.5, np.pi, -np.pi)
+    if rng.random() < 0.5:
+        q = np.remainder(q + np.pi, 2 * np.pi) - np.pi  # as the backward transform reports them
+    wrist = np.abs(np.sin(q[:, :, 4])) if rng.random() < 0.5 else None
+    return q, index, operation, wrist
+
+
+@pytest.mark.parametrize("limits", sorted(LIMITS))
+def test_continuous_many_gives_the_verdict_of_the_full_analysis(limits):
+    rng = np.random.default_rng(["l180", "kr6", "narrow", "wide"].index(limits) + 11)
+    lo, hi = LIMITS[limits]
+    seen = {True: 0, False: 0}
+    for _ in range(60):
+        q, index, operation, wrist = _random_case(rng, LIMITS[limits])
+        fast = ct.continuous_many(q, lo, hi, index, operation, wrist)
+        for i in range(q.shape[0]):
+            w = None if wrist is None else wrist[i]
+            full = ct.continuity(q[i], lo, hi, index, operation, None, w).continuous
+            assert fast[i] == full, (limits, i)
+            seen[full] += 1
+    assert seen[True] > 50 and seen[False] > 50  # both verdicts exercised
+
+
+def test_continuous_many_decides_most_candidates_itself(monkeypatch):
+    """The fast path is taken (the full analysis is the fallback only near a threshold or a
+    forced jump): counted by wrapping continuity()."""
+    calls = []
+    full = ct.continuity
+    monkeypatch.setattr(ct, "continuity", lambda *a, **k: calls.append(1) or full(*a, **k))
+    rng = np.random.default_rng(3)
+    q = base(30) + np.cumsum(rng.normal(0, 2 * DEG, (200, 30, 6)), axis=1)
+    q[50:, 7, 2] += 150 * DEG  # a wrap in three candidates of four
+    out = ct.continuous_many(q, *KR6)
+    assert out[:50].all() and not out[50:].any()
+    assert len(calls) < 10
+
+
+def test_continuous_many_on_jobs_matches_the_full_analysis():
+    """Exact joints of bundled jobs at random frames around their optimum (seeded): the same verdict."""
+    from cellplace.optimize import problem_from_job
+    from cellplace.virtual import solve_branch
+
+    frames = {"paper-5x6": [350, -125, 0, 0], "tray-7x9-kr6-edge": None, "plate-96-kr6": None}
+    rng = np.random.default_rng(5)
+    seen = set()
+    for name, x in frames.items():
+        problem = problem_from_job(load_job(JOBS / f"{name}.yaml"))
+        x0 = problem.start() if x is None else np.array(x, float) * np.array([1e-3, 1e-3, 1e-3, DEG])
+        X = x0 + rng.normal(0.0, 1.0, (96, problem.n_vars)) * np.r_[[0.15] * 3, [1.0] * 3][: problem.n_vars]
+        res = solve_branch(problem.robot, problem.flange2base(X).reshape(-1, 4, 4), problem.configuration)
+        Q = res.q.reshape(len(X), -1, 6)
+        r, mp = problem.robot, problem.motion
+        wrist = np.abs(np.sin(r.theta_from_q(Q)[..., 4]))
+        fast = ct.continuous_many(Q, r.lower, r.upper, mp.index, mp.operation, wrist)
+        for i in range(len(X)):
+            full = ct.continuity(Q[i], r.lower, r.upper, mp.index, mp.operation, None, wrist[i]).continuous
+            assert fast[i] == full, (name, i)
+            seen.add(bool(full))
+    assert seen == {True, False}

@@ -36,6 +36,7 @@ values spread less than :data:`CHART_EPS` are constant (see :func:`continuity_ro
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -53,6 +54,7 @@ __all__ = [
     "MotionContinuity",
     "continuity_rows",
     "motion_ok",
+    "motion_ok_many",
 ]
 
 #: largest joint move (rad) the optimiser allows between close poses (the check's limit is 90 deg)
@@ -86,6 +88,11 @@ class MotionPairs:
         n = index.shape[0]
         op = np.zeros(n, dtype=int) if operation is None else np.asarray(operation, dtype=int).reshape(n)
         return cls(index=index, operation=op, close=ct.close_pairs(index, op))
+
+    @functools.cached_property
+    def analysis(self):
+        """The pairs the exact check analyses (:func:`cellplace.continuity.analysis_pairs`), once."""
+        return ct.analysis_pairs(self.index, self.operation)
 
 
 def _theta_map(robot):
@@ -168,12 +175,21 @@ def continuity_rows(problem, res, derivatives=True):
 def motion_ok(problem, q):
     """The exact check: whether ``q`` ``(N, 6)`` (the exact branch at a point) is one motion
     by :func:`cellplace.continuity.continuity` (True when the problem asks for none)."""
+    if problem.motion is None:
+        return True
+    return bool(motion_ok_many(problem, np.asarray(q, dtype=float)[None])[0])
+
+
+def motion_ok_many(problem, Q):
+    """:func:`motion_ok` of ``M`` joint sets ``Q`` ``(M, N, 6)`` at once: ``(M,)`` bool, by
+    :func:`cellplace.continuity.continuous_many` (the same verdict, vectorised over candidates)."""
+    Q = np.asarray(Q, dtype=float)
     pairs = problem.motion
     if pairs is None:
-        return True
+        return np.ones(Q.shape[0], dtype=bool)
     r = problem.robot
-    wrist = np.abs(np.sin(r.theta_from_q(q)[:, 4]))
-    return ct.continuity(q, r.lower, r.upper, pairs.index, pairs.operation, None, wrist).continuous
+    wrist = np.abs(np.sin(r.theta_from_q(Q)[..., 4]))
+    return ct.continuous_many(Q, r.lower, r.upper, pairs.index, pairs.operation, wrist, pairs=pairs.analysis)
 
 
 def relaxed(problem):

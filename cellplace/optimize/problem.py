@@ -379,8 +379,9 @@ def feasible_many(problem: Problem, X, extra=0.0) -> np.ndarray:
     One batched backward transform of all M x N poses (no loop over candidates).
     A problem with its own check (several stations, :mod:`cellplace.optimize.cell`) decides.
     With ``problem.motion`` (``optimize: continuity``) a candidate must also be one motion, as
-    in :func:`exact_status`: :func:`cellplace.continuity.continuity` of its exact joints (one
-    call per candidate that passed the per-pose checks, each vectorised over the poses).
+    in :func:`exact_status`: the verdict of :func:`cellplace.continuity.continuity` for its exact
+    joints (:func:`cellplace.continuity.continuous_many`, vectorised over the candidates that
+    passed the per-pose checks).
     """
     if hasattr(problem, "feasible_many"):
         return problem.feasible_many(X, extra)
@@ -400,11 +401,10 @@ def feasible_many(problem: Problem, X, extra=0.0) -> np.ndarray:
         if problem.cell is not None:
             ok &= _cell_ok(problem, problem.layout.frames(Xb), res)
         if problem.motion is not None and ok.any():
-            from .continuity import motion_ok
+            from .continuity import motion_ok_many
 
-            Q = res.q.reshape(Xb.shape[0], -1, 6)
-            for c in np.flatnonzero(ok):  # candidates, not poses
-                ok[c] = motion_ok(problem, Q[c])
+            c = np.flatnonzero(ok)  # the candidates that passed per pose, vectorised over them
+            ok[c] = motion_ok_many(problem, res.q.reshape(Xb.shape[0], -1, 6)[c])
         out[i : i + per_block] = ok
     return out
 
