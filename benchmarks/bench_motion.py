@@ -14,6 +14,7 @@ One thread; the machine may be shared: compare ratios measured in one session.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from pathlib import Path
@@ -24,6 +25,7 @@ HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 sys.path.insert(0, str(HERE))
 
+import cellplace  # noqa: E402
 from cellplace.check import check  # noqa: E402
 from cellplace.job import load_job  # noqa: E402
 from cellplace.optimize import optimize_job  # noqa: E402
@@ -36,12 +38,15 @@ def _scale_job(n):
 
 
 def _best(fn, repeat):
-    best, out = float("inf"), None
+    """``(wall s, cpu s, result)``: the best of ``repeat`` calls (CPU: this process's time, less
+    disturbed than the wall clock by other processes on a shared machine)."""
+    best, cpu, out = float("inf"), float("inf"), None
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         out = fn()
         best = min(best, time.perf_counter() - t0)
-    return best, out
+        cpu = min(cpu, time.process_time() - c0)
+    return best, cpu, out
 
 
 def _runs(r):
@@ -57,9 +62,9 @@ def _runs(r):
 
 def _one(label, job, repeat, end_to_end=None):
     optimize_job(job, report_tolerance=False)  # warm
-    t, r = _best(lambda: optimize_job(job, report_tolerance=False), repeat)
+    t, cpu, r = _best(lambda: optimize_job(job, report_tolerance=False), repeat)
     print(
-        f"{label:<34} {t * 1e3:9.1f} ms  {r.verdict:<9} {r.distance * 1e3:8.1f} mm  runs {r.starts}  "
+        f"{label:<34} {t * 1e3:9.1f} ms (cpu {cpu * 1e3:8.1f} ms)  {r.verdict:<9} {r.distance * 1e3:8.1f} mm  runs {r.starts}  "
         f"chosen {r.search['chosen']}  nit {sum(run['nit'] for run in r.search['runs'])}"
     )
     if end_to_end is not None:
@@ -69,11 +74,11 @@ def _one(label, job, repeat, end_to_end=None):
             rr = optimize_job(j, report_tolerance=False)
             return rr, check(j, rr.frame)
 
-        te, (_, c) = _best(e2e, repeat)
-        print(f"{'  end to end in-process':<34} {te * 1e3:9.1f} ms  check ok: {c.ok}")
+        te, ce, (_, c) = _best(e2e, repeat)
+        print(f"{'  end to end in-process':<34} {te * 1e3:9.1f} ms (cpu {ce * 1e3:8.1f} ms)  check ok: {c.ok}")
     for line in _runs(r):
         print(line)
-    return t, r
+    return t, cpu, r
 
 
 def main():
@@ -83,6 +88,7 @@ def main():
     parser.add_argument("--only", default="pgs", help="p paper, g grid 20x20, s 3,000-pose box (default pgs)")
     args = parser.parse_args()
     t0 = time.perf_counter()
+    print(f"cellplace from {Path(cellplace.__file__).parent}; load average {os.getloadavg()[0]:.1f}")
     if "p" in args.only:
         paper = ROOT / "jobs" / "paper-5x6.yaml"
         _one("paper-5x6", load_job(paper), args.repeat, end_to_end=paper)

@@ -38,11 +38,14 @@ class _Family:
     keeps SLSQP's QP and trust-constr's slack variables small for thousands of poses.
     """
 
-    def __init__(self, evaluate, threshold, keep=16):
+    def __init__(self, evaluate, threshold, keep=16, evaluate_g=None):
         self.evaluate = evaluate
         self.threshold = threshold
         self.keep = keep
         self._memo = (None, None)
+        self._gmemo = (None, None)
+        #: ``evaluate_g(x) -> g (M,)``: the values without the Jacobian (the same bits), or None
+        self.evaluate_g = evaluate_g
         self.rows = None
 
     def values(self, x):
@@ -51,8 +54,17 @@ class _Family:
             self._memo = (key, self.evaluate(x))
         return self._memo[1]
 
+    def g(self, x):
+        """The values ``(M,)`` only: without their Jacobian where the family can (``evaluate_g``)."""
+        key = np.asarray(x, dtype=float).tobytes()
+        if self._memo[0] == key or self.evaluate_g is None:
+            return self.values(x)[0]
+        if self._gmemo[0] != key:
+            self._gmemo = (key, self.evaluate_g(x))
+        return self._gmemo[1]
+
     def screen(self, x):
-        g = self.values(x)[0]
+        g = self.g(x)
         rows = g < self.threshold
         if g.size:
             rows[np.argsort(g)[: self.keep]] = True
@@ -60,31 +72,41 @@ class _Family:
 
     def grow(self, x):
         """Add rows that the last solve pushed near or below zero; True if any were added."""
-        g = self.values(x)[0]
+        g = self.g(x)
         new = np.setdiff1d(np.nonzero(g < self.threshold / 4)[0], self.rows)
         self.rows = np.union1d(self.rows, new)
         return new.size > 0
 
     def fun(self, x):
-        return self.values(x)[0][self.rows]
+        return self.g(x)[self.rows]
 
     def jac(self, x):
         return self.values(x)[1][self.rows]
 
     def worst(self, x):
-        g = self.values(x)[0]
+        g = self.g(x)
         return float(g.min()) if g.size else np.inf
 
 
 class _Constraint:
     screen: float = np.inf
+    #: ``values(..., derivatives=False)`` gives ``(g, None)``, g the same bits as with the Jacobian
+    lazy = False
 
     def values(self, problem, res, x, epigraph=False):
         raise NotImplementedError
 
     def family(self, problem, cache, epigraph=False) -> _Family:
-        """The screened family for the solvers; ``cache.get(x)`` gives the poses' BranchResult."""
-        return _Family(lambda xx: self.values(problem, cache.get(xx), xx, epigraph), self.screen)
+        """The screened family for the solvers; ``cache.get(x)`` gives the poses' BranchResult
+        (``cache.get(x, derivatives=False)`` without derivatives, for the values alone, where
+        the constraint is ``lazy`` and the cache too: phases._Cache)."""
+        g_only = None
+        if self.lazy and getattr(cache, "lazy", False):
+
+            def g_only(xx):
+                return self.values(problem, cache.get(xx, derivatives=False), xx, epigraph, derivatives=False)[0]
+
+        return _Family(lambda xx: self.values(problem, cache.get(xx), xx, epigraph), self.screen, evaluate_g=g_only)
 
 
 @dataclass(frozen=True)
@@ -97,12 +119,15 @@ class LimitMargins(_Constraint):
     all_joints: bool = False
     minus_t: bool = False
     screen: float = LIMIT_SCREEN
+    lazy = True
 
-    def values(self, problem, res, x, epigraph=False):
-        g, J = problem.limit_margins(res, self.margin, all_joints=self.all_joints)
+    def values(self, problem, res, x, epigraph=False, derivatives=True):
+        g, J = problem.limit_margins(res, self.margin, derivatives=derivatives, all_joints=self.all_joints)
         if self.minus_t:
-            return g - x[problem.n_vars], _with_t(J, -1.0, epigraph)
-        return g, _with_t(J, 0.0, epigraph)
+            g = g - x[problem.n_vars]
+        if not derivatives:
+            return g, None
+        return g, _with_t(J, -1.0 if self.minus_t else 0.0, epigraph)
 
 
 @dataclass(frozen=True)
@@ -110,10 +135,11 @@ class ReachMargins(_Constraint):
     """Smooth reach constraints (:meth:`Problem.reach_margins`): no virtual axis needed."""
 
     screen: float = REACH_SCREEN
+    lazy = True
 
-    def values(self, problem, res, x, epigraph=False):
-        g, J = problem.reach_margins(res)
-        return g, _with_t(J, 0.0, epigraph)
+    def values(self, problem, res, x, epigraph=False, derivatives=True):
+        g, J = problem.reach_margins(res, derivatives=derivatives)
+        return g, (_with_t(J, 0.0, epigraph) if derivatives else None)
 
 
 @dataclass(frozen=True)

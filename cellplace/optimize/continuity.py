@@ -105,10 +105,11 @@ class MotionContinuity(_Constraint):
     """Smooth continuity rows (see the module text): stop, travel and wrist rows."""
 
     screen: float = LIMIT_SCREEN
+    lazy = True
 
-    def values(self, problem, res, x, epigraph=False):
-        g, J = continuity_rows(problem, res)
-        return g, _with_t(J, 0.0, epigraph)
+    def values(self, problem, res, x, epigraph=False, derivatives=True):
+        g, J = continuity_rows(problem, res, derivatives=derivatives)
+        return g, (_with_t(J, 0.0, epigraph) if derivatives else None)
 
 
 def continuity_rows(problem, res, derivatives=True):

@@ -220,7 +220,7 @@ class VirtualDistance:
         self.scale = 1.0 / (problem.n_poses * VSCALE**2)  # conditions the objective: mean (v / 10 mm)^2
 
     def fun(self, xx):
-        r = self.cache.get(xx)
+        r = self.cache.get(xx, derivatives=False)  # the values only (the same bits; phases._Cache)
         return float(np.sum(r.v**2 + r.lateral**2)) * self.scale
 
     def jac(self, xx):

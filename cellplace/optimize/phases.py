@@ -86,7 +86,16 @@ class Recorder:
 
 
 class _Cache:
-    """One evaluation per x, shared by objective, constraints and their Jacobians."""
+    """One evaluation per x, shared by objective, constraints and their Jacobians.
+
+    ``get(x, derivatives=False)`` (the values at a line search's trial point: SLSQP asks
+    for the objective and the constraints there, for their gradients only at the point it
+    accepts) evaluates without derivatives, about a third of the cost; a later ``get(x)``
+    at the same point evaluates again with them. The values are the same bits either way
+    (the backward transform computes its derivatives beside its values, never into them),
+    so the solver's path does not change. ``nfev`` counts the points evaluated (as before:
+    the second evaluation of a point is not counted). ``lazy`` is False (always with
+    derivatives) for per-pose tool angles and cells, whose evaluations are other code."""
 
     def __init__(self, problem, smoothing, counter, reference):
         self.problem = problem
@@ -95,14 +104,27 @@ class _Cache:
         self.reference = reference
         self.key = None
         self.res = None
+        self.vkey = None  # the last value-only evaluation
+        self.vres = None
+        self.lazy = problem.layout.angles is None and not getattr(problem, "layout_is_cell", False)
 
-    def get(self, x):
+    def get(self, x, derivatives=True):
         x = np.asarray(x, dtype=float)[: self.problem.n_vars]  # an epigraph variable t moves no pose
         key = x.tobytes()
-        if key != self.key:
-            self.res, _ = self.problem.evaluate(x, smoothing=self.smoothing, reference=self.reference)
-            self.key = key
+        if key == self.key:
+            return self.res
+        if not derivatives and self.lazy:
+            if key != self.vkey:
+                self.vres, _ = self.problem.evaluate(
+                    x, smoothing=self.smoothing, derivatives=False, reference=self.reference
+                )
+                self.vkey = key
+                self.counter["nfev"] += 1
+            return self.vres
+        self.res, _ = self.problem.evaluate(x, smoothing=self.smoothing, reference=self.reference)
+        if key != self.vkey:
             self.counter["nfev"] += 1
+        self.key = key
         return self.res
 
 
