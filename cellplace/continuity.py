@@ -406,14 +406,20 @@ def continuous_many(
     swing = travel[:, :, [3, 5]] > flip_swing
     near_ab = near[:, a] | near[:, b]
     broken = (wrap.any(axis=2) | (swing.any(axis=2) & near_ab)).any(axis=1)
-    # closeness to a threshold: the full analysis decides (its chart may differ by rounding)
-    tight = (np.abs(travel - limit) < FAST_MARGIN).any(axis=(1, 2))
-    swing_tight = np.abs(travel[:, :, [3, 5]] - flip_swing) < FAST_MARGIN
+    # closeness to a threshold: the full analysis decides (its chart may differ by rounding) --
+    # unless a break clear of every threshold already decides the verdict
+    M_ = FAST_MARGIN
+    tight = (np.abs(travel - limit) < M_).any(axis=(1, 2))
+    swing_tight = np.abs(travel[:, :, [3, 5]] - flip_swing) < M_
     tight |= swing_tight.any(axis=(1, 2))
-    w_tight = np.abs(wrist - s) < FAST_MARGIN
+    w_tight = np.abs(wrist - s) < M_
     tight |= ((w_tight[:, a] | w_tight[:, b]) & (swing | swing_tight).any(axis=2)).any(axis=1)
-    undecided = (undecided | tight) & ~jumped
-    out = ~broken & ~jumped
+    near_sure = wrist < s - M_
+    sure = (travel > limit + M_).any(axis=(1, 2))
+    sure |= ((travel[:, :, [3, 5]] > flip_swing + M_).any(axis=2) & (near_sure[:, a] | near_sure[:, b])).any(axis=1)
+    charted = ~undecided  # every wide joint charted without a forced jump: the chart above is the check's
+    undecided = (undecided & ~jumped) | (charted & tight & ~sure)
+    out = ~jumped & ~(charted & broken)
     for i in np.flatnonzero(undecided):  # rare: the full analysis, one candidate at a time
         out[i] = continuity(
             Q[i], lower, upper, index, operation, None, wrist[i] if given else None, wrap_travel, flip_swing, flip_q5

@@ -522,3 +522,21 @@ def test_continuous_many_on_jobs_matches_the_full_analysis():
             assert fast[i] == full, (name, i)
             seen.add(bool(full))
     assert seen == {True, False}
+
+
+def test_continuous_many_at_a_threshold(monkeypatch):
+    """A travel exactly at a threshold is left to the full analysis -- unless a break clear of
+    every threshold decides the verdict already."""
+    calls = []
+    full = ct.continuity
+    monkeypatch.setattr(ct, "continuity", lambda *a, **k: calls.append(1) or full(*a, **k))
+    index = np.array([[0, 0], [0, 1], [1, 0], [1, 1]])  # steps (0,1)->(1,0): not close
+    q = base(4)
+    q[2:, 0] = 90 * DEG  # joint 1 moves 90 deg across a close pair (1,0)-(0,0): exactly the limit
+    q[2:, 1] = 30 * DEG + 1e-13
+    one = ct.continuous_many(q[None], *KR6, index=index)
+    assert one[0] == full(q, *KR6, index=index).continuous and len(calls) == 1
+    q2 = q.copy()
+    q2[3, 2] = 150 * DEG  # and a clear wrap of joint 3: broken, decided without the full analysis
+    assert not ct.continuous_many(q2[None], *KR6, index=index)[0] and len(calls) == 1
+    assert not full(q2, *KR6, index=index).continuous

@@ -24,7 +24,15 @@ from .constraints import LimitMargins, ReachMargins
 from .objectives import Objective, VirtualDistance
 from .problem import Problem, exact_status
 
-__all__ = ["PhaseResult", "Recorder", "feasibility_phase", "criterion_phase"]
+__all__ = ["PhaseResult", "Recorder", "feasibility_phase", "criterion_phase", "MOTION_SCREEN"]
+
+#: screening threshold of the continuity rows (:class:`~.continuity.MotionContinuity`): below
+#: LIMIT_SCREEN, because a travel row ``(T^2 - delta^2) / (2 T)`` is at most ``T / 2 = 0.52``, so
+#: with LIMIT_SCREEN every travel row of every close pair went to the solver's QP (thousands at
+#: 3,000 poses); at 0.4 a joint moving more than about 29 deg between close poses (or a chart row
+#: within 0.4 of its stop, a wrist near straight) is handed over, and a row a solve pushes below
+#: 0.1 (a move over 54 deg) joins before the re-solve (_Family.grow)
+MOTION_SCREEN = 0.4
 
 
 @dataclass
@@ -256,7 +264,7 @@ def criterion_phase(
     if problem.motion is not None:  # one motion: the continuity rows (optimize: continuity)
         from .continuity import MotionContinuity
 
-        cons.append(MotionContinuity())
+        cons.append(MotionContinuity(screen=MOTION_SCREEN))
     families = [c.family(problem, cache, objective.epigraph) for c in cons]
     # the objective's own bounds (nearest: the ball through x) only where the caller knows x
     # feasible for every row of this phase (``ball``): from an infeasible start, or with extra
