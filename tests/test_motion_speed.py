@@ -92,3 +92,24 @@ def test_lazy_evaluations_leave_the_optimum_unchanged(grid, monkeypatch):
     assert np.array_equal(lazy.x, full.x)
     assert [h["objective"] for h in lazy.history] == [h["objective"] for h in full.history]
     assert lazy.nfev <= full.nfev
+
+
+@pytest.mark.parametrize("name", ["paper-5x6", "pallet-8x10-m20ia-edge", "plate-96-kr6"])
+def test_segment_batches_give_the_one_at_a_time_answer(name, monkeypatch):
+    """nearest_on_segment checks its survivors a batch at a time: the same sample as one at a
+    time (the first in order that passes the full check), on seeded random segments."""
+    from cellplace.optimize import segment as sg
+
+    problem = problem_from_job(load_job(JOBS / f"{name}.yaml"))
+    rng = np.random.default_rng(7)
+    x_opt = optimize(problem, report_tolerance=False).x
+    pairs = [(x_opt + rng.normal(0, 0.02, problem.n_vars), problem.start()) for _ in range(4)]
+    pairs += [(x_opt, x_opt + rng.normal(0, 0.2, problem.n_vars)) for _ in range(4)]
+    found = []
+    for batch in (1, 10**6):
+        monkeypatch.setattr(sg, "SEGMENT_BATCH_POSES", batch)
+        problem.__dict__.pop("_segment_subset", None)
+        found.append([sg.nearest_on_segment(problem, a, b) for a, b in pairs])
+    for (x1, f1), (x2, f2) in zip(*found):
+        assert f1 == f2 and np.array_equal(x1, x2)
+    assert any(f for _, f in found[0])

@@ -25,7 +25,7 @@ from ..virtual import solve_branch
 from .problem import Problem, feasible_many
 from .tolerance import design_ok
 
-__all__ = ["nearest_on_segment", "salvage", "SEGMENT_SAMPLES", "SCREEN_POSES"]
+__all__ = ["nearest_on_segment", "salvage", "SEGMENT_SAMPLES", "SCREEN_POSES", "SEGMENT_BATCH_POSES"]
 
 #: samples on the segment (its ends included)
 SEGMENT_SAMPLES = 33
@@ -55,20 +55,33 @@ def _feasible_on(problem, X, extra, poses):
     return feasible_many(sub, X, extra)
 
 
-def _pose_ok(problem, x, extra):
-    """Per pose ``(N,)``: feasible with the margins of :func:`feasible_many` (the same test);
-    and whether the poses are one motion (``problem.motion``; True without one)."""
+def _pose_ok_many(problem, X, extra):
+    """``M`` samples ``X`` ``(M, k)`` at once (one batched backward transform): ``(M, N)`` per pose
+    feasible with the margins of :func:`feasible_many` (the same test), and ``(M,)`` every pose
+    feasible and one motion (``problem.motion``; checked only where every pose passed)."""
     r = problem.robot
     m = problem.joint_margins(extra)
-    res = problem.post(solve_branch(r, problem.flange2base(np.atleast_2d(x))[0], problem.configuration))
+    F = problem.flange2base(X)
+    res = problem.post(solve_branch(r, F.reshape(-1, 4, 4), problem.configuration))
     ok = (res.status != kin.OUT_OF_REACH) & r.within_limits(res.q)
     ok &= (np.minimum(res.q - r.lower, r.upper - res.q) >= m).all(axis=-1)
     ok &= design_ok(problem, res)
-    if problem.motion is None or not ok.all():
-        return ok, True
-    from .continuity import motion_ok
+    ok = ok.reshape(X.shape[0], -1)
+    every = ok.all(axis=1)
+    if problem.motion is None:
+        return ok, every
+    from .continuity import motion_ok_many
 
-    return ok, motion_ok(problem, res.q)
+    motion = np.zeros(X.shape[0], dtype=bool)
+    if every.any():
+        motion[every] = motion_ok_many(problem, res.q.reshape(X.shape[0], -1, 6)[every])
+    return ok, motion
+
+
+#: poses checked at once by the segment's full checks: several samples per batch for a small
+#: box (one call's overhead dominates there), one at a time for a large one (a failing sample
+#: then screens the rest on its failing poses before they are checked)
+SEGMENT_BATCH_POSES = 1024
 
 
 def nearest_on_segment(problem: Problem, a, b, extra=0.0, samples=SEGMENT_SAMPLES, include_a=True):
@@ -78,9 +91,11 @@ def nearest_on_segment(problem: Problem, a, b, extra=0.0, samples=SEGMENT_SAMPLE
     or ``(a, False)`` if none is (``a`` itself is a sample only with ``include_a``).
 
     Screening: every sample on a spread subset of poses; then the survivors nearest ``b``
-    first, each checked on every pose; the poses a survivor fails on join the subset and
-    the remaining survivors are screened on them (so each full check either ends the
-    search or removes the samples that fail where it failed).
+    first, a batch at a time (:data:`SEGMENT_BATCH_POSES` poses: several samples of a small
+    box, one of a large one) checked on every pose; the poses a batch fails on join the
+    subset and the remaining survivors are screened on them (so each full check either ends
+    the search or removes the samples that fail where it failed). The answer is the first
+    sample in order that passes the full check, whatever the batch size.
     """
     a = np.asarray(a, dtype=float)
     b = np.asarray(b, dtype=float)
@@ -93,17 +108,18 @@ def nearest_on_segment(problem: Problem, a, b, extra=0.0, samples=SEGMENT_SAMPLE
         ok = np.flatnonzero(feasible_many(problem, X, extra))
         return (X[ok[0]], True) if ok.size else (a, False)
     alive = _feasible_on(problem, X, extra, _subset(problem))
+    batch = max(1, SEGMENT_BATCH_POSES // max(problem.n_poses, 1))
     while alive.any():
-        i = int(np.argmax(alive))
-        ok, motion = _pose_ok(problem, X[i], extra)
-        if ok.all() and motion:
-            return X[i], True
-        alive[i] = False
-        if ok.all():  # every pose feasible, not one motion (optimize: continuity): no pose to screen on
-            continue
+        idx = np.flatnonzero(alive)[:batch]  # the next survivors nearest b, checked together
+        ok, motion = _pose_ok_many(problem, X[idx], extra)
+        passed = ok.all(axis=1) & motion
+        if passed.any():
+            return X[idx[int(np.argmax(passed))]], True  # the first in order: as one at a time
+        alive[idx] = False
+        failed = np.flatnonzero(~ok.all(axis=0))  # not one motion only (every pose ok): nothing to screen on
         rest = np.flatnonzero(alive)
-        if rest.size:
-            alive[rest] = _feasible_on(problem, X[rest], extra, np.flatnonzero(~ok))
+        if rest.size and failed.size:
+            alive[rest] = _feasible_on(problem, X[rest], extra, failed)
     return a, False
 
 
