@@ -29,10 +29,11 @@ __all__ = ["PhaseResult", "Recorder", "feasibility_phase", "criterion_phase", "M
 #: screening threshold of the continuity rows (:class:`~.continuity.MotionContinuity`): below
 #: LIMIT_SCREEN, because a travel row ``(T^2 - delta^2) / (2 T)`` is at most ``T / 2 = 0.52``, so
 #: with LIMIT_SCREEN every travel row of every close pair went to the solver's QP (thousands at
-#: 3,000 poses); at 0.4 a joint moving more than about 29 deg between close poses (or a chart row
-#: within 0.4 of its stop, a wrist near straight) is handed over, and a row a solve pushes below
-#: 0.1 (a move over 54 deg) joins before the re-solve (_Family.grow)
-MOTION_SCREEN = 0.4
+#: 3,000 poses); at 0.5 a joint moving more than about 13 deg between close poses (or a chart row
+#: within 0.5 of its stop, a wrist near straight) is handed over, and a row a solve pushes below
+#: 0.125 (a move over 53 deg) joins before the re-solve (_Family.grow). (0.4 was as fast on the
+#: bundled jobs but lost hard job 7's per-pose feasible frame: benchmarks/hard_jobs.py)
+MOTION_SCREEN = 0.5
 
 
 @dataclass
