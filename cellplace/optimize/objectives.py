@@ -220,7 +220,8 @@ class VirtualDistance:
         self.scale = 1.0 / (problem.n_poses * VSCALE**2)  # conditions the objective: mean (v / 10 mm)^2
 
     def fun(self, xx):
-        r = self.cache.get(xx, derivatives=False)  # the values only (the same bits; phases._Cache)
+        lazy = getattr(self.cache, "lazy", False)  # phases._Cache: the values only (the same bits)
+        r = self.cache.get(xx, derivatives=False) if lazy else self.cache.get(xx)
         return float(np.sum(r.v**2 + r.lateral**2)) * self.scale
 
     def jac(self, xx):
