@@ -24,7 +24,16 @@ from .constraints import LimitMargins, ReachMargins
 from .objectives import Objective, VirtualDistance
 from .problem import Problem, exact_status
 
-__all__ = ["PhaseResult", "Recorder", "feasibility_phase", "criterion_phase"]
+__all__ = ["PhaseResult", "Recorder", "feasibility_phase", "criterion_phase", "MOTION_SCREEN"]
+
+#: screening threshold of the continuity rows (:class:`~.continuity.MotionContinuity`): below
+#: LIMIT_SCREEN, because a travel row ``(T^2 - delta^2) / (2 T)`` is at most ``T / 2 = 0.52``, so
+#: with LIMIT_SCREEN every travel row of every close pair went to the solver's QP (thousands at
+#: 3,000 poses); at 0.5 a joint moving more than about 13 deg between close poses (or a chart row
+#: within 0.5 of its stop, a wrist near straight) is handed over, and a row a solve pushes below
+#: 0.125 (a move over 53 deg) joins before the re-solve (_Family.grow). (0.4 was as fast on the
+#: bundled jobs but lost hard job 7's per-pose feasible frame: benchmarks/hard_jobs.py)
+MOTION_SCREEN = 0.5
 
 
 @dataclass
@@ -86,7 +95,16 @@ class Recorder:
 
 
 class _Cache:
-    """One evaluation per x, shared by objective, constraints and their Jacobians."""
+    """One evaluation per x, shared by objective, constraints and their Jacobians.
+
+    ``get(x, derivatives=False)`` (the values at a line search's trial point: SLSQP asks
+    for the objective and the constraints there, for their gradients only at the point it
+    accepts) evaluates without derivatives, about a third of the cost; a later ``get(x)``
+    at the same point evaluates again with them. The values are the same bits either way
+    (the backward transform computes its derivatives beside its values, never into them),
+    so the solver's path does not change. ``nfev`` counts the points evaluated (as before:
+    the second evaluation of a point is not counted). ``lazy`` is False (always with
+    derivatives) for per-pose tool angles and cells, whose evaluations are other code."""
 
     def __init__(self, problem, smoothing, counter, reference):
         self.problem = problem
@@ -95,14 +113,27 @@ class _Cache:
         self.reference = reference
         self.key = None
         self.res = None
+        self.vkey = None  # the last value-only evaluation
+        self.vres = None
+        self.lazy = problem.layout.angles is None and not getattr(problem, "layout_is_cell", False)
 
-    def get(self, x):
+    def get(self, x, derivatives=True):
         x = np.asarray(x, dtype=float)[: self.problem.n_vars]  # an epigraph variable t moves no pose
         key = x.tobytes()
-        if key != self.key:
-            self.res, _ = self.problem.evaluate(x, smoothing=self.smoothing, reference=self.reference)
-            self.key = key
+        if key == self.key:
+            return self.res
+        if not derivatives and self.lazy:
+            if key != self.vkey:
+                self.vres, _ = self.problem.evaluate(
+                    x, smoothing=self.smoothing, derivatives=False, reference=self.reference
+                )
+                self.vkey = key
+                self.counter["nfev"] += 1
+            return self.vres
+        self.res, _ = self.problem.evaluate(x, smoothing=self.smoothing, reference=self.reference)
+        if key != self.vkey:
             self.counter["nfev"] += 1
+        self.key = key
         return self.res
 
 
@@ -234,7 +265,7 @@ def criterion_phase(
     if problem.motion is not None:  # one motion: the continuity rows (optimize: continuity)
         from .continuity import MotionContinuity
 
-        cons.append(MotionContinuity())
+        cons.append(MotionContinuity(screen=MOTION_SCREEN))
     families = [c.family(problem, cache, objective.epigraph) for c in cons]
     # the objective's own bounds (nearest: the ball through x) only where the caller knows x
     # feasible for every row of this phase (``ball``): from an infeasible start, or with extra
