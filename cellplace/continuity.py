@@ -60,7 +60,10 @@ __all__ = [
     "neighbour_pairs",
     "close_pairs",
     "continuity",
+    "continuous_many",
+    "analysis_pairs",
     "motion_penalty",
+    "step_flip_penalty",
 ]
 
 DEG = np.pi / 180
@@ -306,6 +309,125 @@ def continuity(
     return Continuity(q=c, within=within, step_travel=step_travel, pairs=pairs, pair_travel=pair_travel, events=events)
 
 
+def analysis_pairs(index, operation=None):
+    """The pairs :func:`continuity` analyses, each once: ``(a (E,), b (E,), close (E,) bool)``
+    (steps of the visiting order and grid neighbours; ``close``: grid neighbours and two
+    operations at one position). They depend on the grid only: compute them once per job."""
+    index = np.asarray(index, dtype=int).reshape(-1, 2)
+    n = index.shape[0]
+    operation = np.zeros(n, dtype=int) if operation is None else np.asarray(operation, dtype=int).reshape(n)
+    seq = np.stack([np.arange(n - 1), np.arange(1, n)], axis=-1) if n > 1 else np.zeros((0, 2), int)
+    all_pairs = _unique_pairs(np.concatenate([seq, neighbour_pairs(index, operation)]), max(n, 1))
+    a, b = all_pairs[:, 0], all_pairs[:, 1]
+    same_pos = np.all(index[a] == index[b], axis=1)
+    dist = np.abs(index[a] - index[b]).sum(axis=1)
+    return a, b, same_pos | ((dist == 1) & (operation[a] == operation[b]))
+
+
+#: :func:`continuous_many` decides a candidate itself only when every compared quantity is at
+#: least this far (rad, or |sin| for the wrist) from its threshold; else the full analysis decides
+FAST_MARGIN = 1e-9
+
+
+def continuous_many(
+    Q,
+    lower,
+    upper,
+    index=None,
+    operation=None,
+    wrist=None,
+    wrap_travel=WRAP_TRAVEL,
+    flip_swing=FLIP_SWING,
+    flip_q5=FLIP_Q5,
+    pairs=None,
+):
+    """``(M,)`` bool: ``continuity(Q[m], ...).continuous`` for each of ``M`` joint sets ``Q``
+    ``(M, N, 6)`` (rad, visiting order), vectorised over the candidates (the optimiser's exact
+    check of many frames). Arguments as :func:`continuity`; ``wrist`` ``(M, N)``; ``pairs``
+    :func:`analysis_pairs` of ``index`` and ``operation`` (computed here if None).
+
+    The same verdict as :func:`continuity`, by the same chart: a narrow joint's chart is its
+    nearest-middle equivalents; a wide joint's greedy chart from an in-limit start that needs
+    no forced jump is ``start + cumsum(short steps)`` snapped to exact equivalents (the same
+    expression as :func:`_greedy`), and when such a start exists the full analysis picks one
+    of them (fewest jumps first), whose travels differ from any other's only by rounding.
+    When every in-limit start of a wide joint needs a forced jump, the chart has one, and the
+    step there travels more than 180 deg: a wrap (decided here too). A candidate with a step,
+    travel or wrist value within :data:`FAST_MARGIN` of its threshold is decided by
+    :func:`continuity` itself (one call each).
+    """
+    Q = np.asarray(Q, dtype=float)
+    m, n = Q.shape[0], Q.shape[1]
+    Q = Q.reshape(m, n, 6)
+    lower = np.asarray(lower, dtype=float).reshape(6)
+    upper = np.asarray(upper, dtype=float).reshape(6)
+    if index is None:
+        index = np.stack([np.zeros(n, int), np.arange(n)], -1)
+    index = np.asarray(index, dtype=int).reshape(n, 2)
+    operation = np.zeros(n, dtype=int) if operation is None else np.asarray(operation, dtype=int).reshape(n)
+    if pairs is None:
+        pairs = analysis_pairs(index, operation)
+    out = np.ones(m, dtype=bool)
+    if m == 0 or n <= 1:
+        return out
+    c = _nearest_middle(Q, lower, upper)
+    undecided = np.zeros(m, dtype=bool)
+    jumped = np.zeros(m, dtype=bool)  # a forced jump of a wide joint: a wrap (decided)
+    wide = np.flatnonzero(upper - lower >= 2 * np.pi - 1e-12)
+    if wide.size:  # vectorised over candidates, wide joints and their starts
+        lo, hi = lower[wide][:, None], upper[wide][:, None]  # (J, 1)
+        q = np.moveaxis(Q[:, :, wide], 2, 1)  # (M, J, N)
+        starts = c[:, 0, wide][:, :, None] + 2 * np.pi * np.arange(-3, 4)  # (M, J, 7)
+        valid = (starts >= lo - 1e-12) & (starts <= hi + 1e-12)
+        steps = _wrapped(np.diff(q, axis=2))  # (M, J, N - 1)
+        cum = np.concatenate([np.zeros((m, wide.size, 1)), np.cumsum(steps, axis=2)], axis=2)
+        g = starts[..., None] + cum[:, :, None, :]  # (M, J, 7, N)
+        g = q[:, :, None] + (2 * np.pi) * np.round((g - q[:, :, None]) * (0.5 / np.pi))
+        inside = (g >= lo[..., None] - 1e-12) & (g <= hi[..., None] + 1e-12)
+        ok = valid & inside.all(axis=3)  # (M, J, 7): the starts without a forced jump
+        has = ok.any(axis=2)
+        # every in-limit start needs a forced jump: the chart the full analysis picks has one, at
+        # the first pose its start leaves the limits, where the step of the visiting order
+        # travels 2 pi - |short step| > pi: a wrap (unless that short step is within the margin of pi)
+        first = np.argmax(~inside, axis=3)  # (M, J, 7)
+        s_at = np.take_along_axis(steps, np.maximum(first - 1, 0), axis=2)
+        sure = (first >= 1) & (np.abs(s_at) < np.pi - FAST_MARGIN)
+        jumped = (~has & valid.any(axis=2) & (sure | ~valid).all(axis=2)).any(axis=1)
+        undecided = ~has.all(axis=1)
+        k = np.argmax(ok, axis=2)  # (M, J)
+        c[:, :, wide] = np.moveaxis(np.take_along_axis(g, k[:, :, None, None], axis=2)[:, :, 0], 1, 2)
+    given = wrist is not None
+    wrist = np.asarray(wrist, dtype=float).reshape(m, n) if given else np.abs(np.sin(c[:, :, 4]))
+    a, b, close = pairs
+    travel = np.abs(c[:, b] - c[:, a])  # (M, E, 6)
+    limit = np.where(close, wrap_travel, STOP_TRAVEL)[None, :, None] + 1e-12
+    wrap = travel > limit
+    s = np.sin(flip_q5)
+    near = wrist < s
+    swing = travel[:, :, [3, 5]] > flip_swing
+    near_ab = near[:, a] | near[:, b]
+    broken = (wrap.any(axis=2) | (swing.any(axis=2) & near_ab)).any(axis=1)
+    # closeness to a threshold: the full analysis decides (its chart may differ by rounding) --
+    # unless a break clear of every threshold already decides the verdict
+    M_ = FAST_MARGIN
+    tight = (np.abs(travel - limit) < M_).any(axis=(1, 2))
+    swing_tight = np.abs(travel[:, :, [3, 5]] - flip_swing) < M_
+    tight |= swing_tight.any(axis=(1, 2))
+    w_tight = np.abs(wrist - s) < M_
+    tight |= ((w_tight[:, a] | w_tight[:, b]) & (swing | swing_tight).any(axis=2)).any(axis=1)
+    near_sure = wrist < s - M_
+    sure = (travel > limit + M_).any(axis=(1, 2))
+    sure |= ((travel[:, :, [3, 5]] > flip_swing + M_).any(axis=2) & (near_sure[:, a] | near_sure[:, b])).any(axis=1)
+    charted = ~undecided  # every wide joint charted without a forced jump: the chart above is the check's
+    undecided = (undecided & ~jumped) | (charted & tight & ~sure)
+    out = ~jumped & ~(charted & broken)
+    for i in np.flatnonzero(undecided):  # rare: the full analysis, one candidate at a time
+        out[i] = continuity(
+            Q[i], lower, upper, index, operation, None, wrist[i] if given else None, wrap_travel, flip_swing, flip_q5
+        ).continuous
+    return out
+
+
 def close_pairs(index, operation=None):
     """Close pose pairs ``(E, 2)`` (a < b, each once): grid neighbours (:func:`neighbour_pairs`)
     and steps of the visiting order that stay at one position (two operations)."""
@@ -383,3 +505,24 @@ def motion_penalty(q, theta, lower, upper, margins, close, travel=SMOOTH_TRAVEL)
     for part in parts:
         out += np.sum(part, axis=1)
     return out
+
+
+def step_flip_penalty(q, theta, steps, swing=FLIP_SWING, flip_q5=FLIP_Q5):
+    """Wrist-flip part of a score for steps that are not close pairs (a cell's move from one
+    station to the next, a change of row): ``(M,)`` (rad^2, >= 0) for the exact joints ``q``
+    ``(M, N, 6)`` and DH angles ``theta`` (same shape) of ``M`` candidates; ``steps`` ``(E, 2)``
+    pose pairs. The check's rule (:func:`continuity`): q4 or q6 moving more than ``swing`` the
+    short way while the wrist is within ``flip_q5`` of straight at either end is a flip; the
+    penalty is ``(move - swing)^2`` there, so 0 where no such step flips. (Close pairs are
+    :func:`motion_penalty`'s wrist term.)"""
+    q = np.asarray(q, dtype=float)
+    steps = np.asarray(steps, dtype=int).reshape(-1, 2)
+    out = np.zeros(q.shape[0])
+    if steps.shape[0] == 0 or q.shape[1] == 0:
+        return out
+    a, b = steps[:, 0], steps[:, 1]
+    wrist = np.abs(np.sin(np.asarray(theta, dtype=float)[:, :, 4]))  # (M, N)
+    near = (wrist[:, a] < np.sin(flip_q5)) | (wrist[:, b] < np.sin(flip_q5))  # (M, E)
+    move = np.abs(_wrapped(q[:, b][:, :, [3, 5]] - q[:, a][:, :, [3, 5]]))  # (M, E, 2)
+    over = np.maximum(move - swing, 0.0)
+    return np.sum(np.where(near[:, :, None], over * over, 0.0).reshape(q.shape[0], -1), axis=1)

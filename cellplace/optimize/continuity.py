@@ -44,6 +44,7 @@ values spread less than :data:`CHART_EPS` are constant (see :func:`continuity_ro
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -62,6 +63,7 @@ __all__ = [
     "MotionContinuity",
     "continuity_rows",
     "motion_ok",
+    "motion_ok_many",
 ]
 
 #: largest joint move (rad) the optimiser allows between close poses (the check's limit is 90 deg)
@@ -111,6 +113,18 @@ class MotionPairs:
         op = np.zeros(n, dtype=int) if operation is None else np.asarray(operation, dtype=int).reshape(n)
         return cls(index=index, operation=op, close=ct.close_pairs(index, op))
 
+    def visiting(self):
+        """``(index (N, 2), operation (N,))`` in the visiting order (``order`` applied)."""
+        if self.order is None:
+            return self.index, self.operation
+        return self.index[self.order], self.operation[self.order]
+
+    @functools.cached_property
+    def analysis(self):
+        """The pairs the exact check analyses (:func:`cellplace.continuity.analysis_pairs`), once
+        (of the poses in the visiting order)."""
+        return ct.analysis_pairs(*self.visiting())
+
 
 def _theta_map(robot):
     """``M`` ``(6, 6)``: ``dtheta_i / dq_j = M[j, i]`` (theta is affine in q)."""
@@ -122,10 +136,11 @@ class MotionContinuity(_Constraint):
     """Smooth continuity rows (see the module text): stop, travel and wrist rows."""
 
     screen: float = LIMIT_SCREEN
+    lazy = True
 
-    def values(self, problem, res, x, epigraph=False):
-        g, J = continuity_rows(problem, res)
-        return g, _with_t(J, 0.0, epigraph)
+    def values(self, problem, res, x, epigraph=False, derivatives=True):
+        g, J = continuity_rows(problem, res, derivatives=derivatives)
+        return g, (_with_t(J, 0.0, epigraph) if derivatives else None)
 
 
 def continuity_rows(problem, res, derivatives=True):
@@ -237,18 +252,24 @@ def continuity_rows(problem, res, derivatives=True):
 def motion_ok(problem, q):
     """The exact check: whether ``q`` ``(N, 6)`` (the exact branch at a point) is one motion
     by :func:`cellplace.continuity.continuity` (True when the problem asks for none)."""
+    if problem.motion is None:
+        return True
+    return bool(motion_ok_many(problem, np.asarray(q, dtype=float)[None])[0])
+
+
+def motion_ok_many(problem, Q):
+    """:func:`motion_ok` of ``M`` joint sets ``Q`` ``(M, N, 6)`` at once: ``(M,)`` bool, by
+    :func:`cellplace.continuity.continuous_many` (the same verdict, vectorised over candidates)."""
+    Q = np.asarray(Q, dtype=float)
     pairs = problem.motion
     if pairs is None:
-        return True
+        return np.ones(Q.shape[0], dtype=bool)
     r = problem.robot
-    q = np.asarray(q, dtype=float) if pairs.order is None else np.asarray(q, dtype=float)[pairs.order]
-    idx, op = (
-        (pairs.index, pairs.operation)
-        if pairs.order is None
-        else (pairs.index[pairs.order], pairs.operation[pairs.order])
-    )
-    wrist = np.abs(np.sin(r.theta_from_q(q)[:, 4]))
-    return ct.continuity(q, r.lower, r.upper, idx, op, None, wrist).continuous
+    if pairs.order is not None:  # a cell: the stacked poses taken in the visiting order
+        Q = Q[:, pairs.order]
+    idx, op = pairs.visiting()
+    wrist = np.abs(np.sin(r.theta_from_q(Q)[..., 4]))
+    return ct.continuous_many(Q, r.lower, r.upper, idx, op, wrist, pairs=pairs.analysis)
 
 
 def relaxed(problem):
