@@ -189,7 +189,9 @@ def test_estimates_equal_the_brute_force_score_of_each_combination():
     X = cell_design(problem, 64, 3)
     est = oc.configuration_estimates(problem, plausible, X)
     assert len(est) == 12 and len({c for c, _ in est}) == 12
+    # the estimate has no motion term (it is not a sum over stations): compare without it
     sub = _pose_subset(problem, oc.ESTIMATE_POSES)
+    sub = sub._rebuilt(sub.stations, sub.limits, continuity=False)
     got = dict(est)
     for combo in itertools.product(*plausible):
         brute = score_cells(sub.with_configurations(list(combo)), X).min()

@@ -868,7 +868,9 @@ def _station_scores(problem, X, configurations):
     configuration ``c`` (each of ``configurations``): the global stage's score
     (:func:`cellsearch.score_cells`: v^2 + lateral^2 + squared limit violations + the
     squared negative slacks of its own cell constraints) summed over its poses. Separation
-    (``station_gap``) is left out: it does not depend on the configurations."""
+    (``station_gap``) is left out (it does not depend on the configurations), and so is the
+    motion term (the steps between stations depend on two stations' configurations, so it
+    is not a sum over stations)."""
     from .. import search as gs
 
     r = problem.robot
