@@ -66,6 +66,7 @@ __all__ = [
     "select_starts",
     "shell_radii",
     "spread_subset",
+    "turned_candidates",
     "weighted_delta",
 ]
 
@@ -92,6 +93,11 @@ MOTION_POLISH_POSES = 128
 #: compass-search polish: steps and initial step (m; angles step / angle_scale)
 POLISH_STEPS = 20
 POLISH_STEP = 0.05
+#: with a motion and a joint 1 of a full turn or more: the best this many candidates per start
+#: wanted (lowest screening score) whose poses straddle joint 1's stop are also tried turned
+#: about axis 1 into one chart (:func:`turned_candidates`), this far (rad) inside the stop
+TURN_PER_START = 16
+TURN_INSET = 0.02
 
 
 # ----------------------------------------------------------------------------------------
@@ -299,6 +305,101 @@ def _place_in_shell(P, U, robot, configuration, flange2box, world2base, var, b, 
     return out
 
 
+def _axis1_arcs(robot, configuration, flange2box, world2base, P, block_poses=BLOCK_POSES):
+    """Joint 1's values charted along the visiting order, per candidate: ``(lo, hi)`` ``(M,)``
+    each (rad), the ends of the arc the unwrapped values (cumulative short-way steps from the
+    first pose's value) cover. Candidates in blocks of whole poses (as the motion score)."""
+    S = np.asarray(flange2box, dtype=float).reshape(-1, 4, 4)
+    P = np.asarray(P, dtype=float).reshape(-1, 6)
+    n, m = S.shape[0], P.shape[0]
+    lo, hi = np.zeros(m), np.zeros(m)
+    w2b = np.asarray(world2base, dtype=float).reshape(4, 4)
+    per_block = max(1, int(block_poses) // max(n, 1))
+    for i in range(0, m, per_block):
+        C = w2b @ box_frames(P[i : i + per_block])
+        F = C[:, None] @ S[None]
+        q1 = solve_branch(robot, F.reshape(-1, 4, 4), configuration).q[:, 0].reshape(C.shape[0], n)
+        steps = ct._wrapped(np.diff(q1, axis=1))
+        c = q1[:, :1] + np.concatenate([np.zeros((C.shape[0], 1)), np.cumsum(steps, axis=1)], axis=1)
+        lo[i : i + per_block], hi[i : i + per_block] = c.min(axis=1), c.max(axis=1)
+    return lo, hi
+
+
+def turned_candidates(robot, configuration, flange2box, world2base, p0, var, X, margins, bounds=None, inset=TURN_INSET):
+    """Copies of the candidates ``X`` ``(M, k)`` turned about axis 1 into one chart of joint 1:
+    ``(L, k)`` (``L <= 2 M``), for a joint 1 whose range is a full turn or more.
+
+    The motion's joint 1 must not pass a stop (``+-180`` on such a robot) along the visiting
+    order; a candidate whose poses straddle the stop scores badly however close it is to a
+    one-motion frame, and turning the whole box about axis 1 by ``delta`` changes q1 of every
+    pose by ``sign_1 delta`` and no other joint (absent couplings on q1). For every candidate
+    whose charted arc of q1 (:func:`_axis1_arcs`) fits inside ``[lower + margin, upper -
+    margin]`` but does not lie there, the two smallest turns (one each way) that move it
+    inside, ``inset`` (rad, at most half the slack) away from the stop. The turned frame
+    ``base2world Rz(delta) world2base C`` is taken back into the parameters (the equivalent
+    whose angles are nearest the candidate's); it is kept only if the parameters that are not
+    free are unchanged (e.g. x, y and a free, axis 1 vertical), then clipped into ``bounds``.
+    """
+    X = np.asarray(X, dtype=float).reshape(-1, len(var))
+    k = len(var)
+    empty = np.zeros((0, k))
+    lower, upper = float(robot.lower[0]), float(robot.upper[0])
+    if X.shape[0] == 0 or upper - lower < 2 * np.pi - 1e-12:
+        return empty
+    p0 = np.asarray(p0, dtype=float).reshape(6)
+    var = [int(i) for i in var]
+    P = np.tile(p0, (X.shape[0], 1))
+    P[:, var] = X
+    m1 = float(np.broadcast_to(np.asarray(margins, dtype=float), (6,))[0])
+    lo, hi = _axis1_arcs(robot, configuration, flange2box, world2base, P)
+    L = (lower + m1) - lo  # shifts of q1 that put the arc inside: [L, U] + 2 pi j
+    U = (upper - m1) - hi
+    fits = U >= L
+    two_pi = 2 * np.pi
+    inside = fits & (np.floor(U / two_pi) * two_pi >= L)  # a multiple of a turn in [L, U]: already one chart
+    todo = np.flatnonzero(fits & ~inside)
+    if todo.size == 0:
+        return empty
+    pad = np.minimum(inset, 0.5 * (U[todo] - L[todo]))
+    up = L[todo] + two_pi * np.ceil(-L[todo] / two_pi) + pad  # the smallest shift >= 0 ...
+    down = U[todo] + two_pi * np.floor(-U[todo] / two_pi) - pad  # ... and the largest <= 0
+    rows = np.concatenate([todo, todo])
+    dq1 = np.concatenate([up, down])
+    delta = dq1 * float(robot.signs[0])  # theta1 = offset + sign * q1 (no coupling on joint 1)
+    world2base = np.asarray(world2base, dtype=float).reshape(4, 4)
+    base2world = tf.invert(world2base)
+    c, s = np.cos(delta), np.sin(delta)
+    Rz = np.zeros((delta.size, 4, 4))
+    Rz[:, 0, 0], Rz[:, 0, 1], Rz[:, 1, 0], Rz[:, 1, 1] = c, -s, s, c
+    Rz[:, 2, 2] = Rz[:, 3, 3] = 1.0
+    frames = base2world @ Rz @ world2base @ box_frames(P[rows])
+    xyz, abc = tf.xyzabc_from_frame(frames)
+    # the other Z-Y-X equivalent (a + pi, pi - b, c + pi): the candidate's tilts may be beyond 90 deg
+    alt = np.stack([abc[:, 0] + np.pi, np.pi - abc[:, 1], abc[:, 2] + np.pi], axis=-1)
+    old = P[rows, 3:]
+    fixed = [j for j in range(6) if j not in var]
+    best, ok = None, np.zeros(rows.size, dtype=bool)
+    for ang in (abc, alt):
+        ang = old + _wrap_pi(ang - old)  # the equivalents nearest the candidate's angles
+        Q = np.concatenate([xyz, ang], axis=1)
+        good = np.ones(rows.size, dtype=bool)
+        for j in fixed:
+            good &= np.abs(Q[:, j] - P[rows, j]) <= 1e-9 * (1.0 + abs(p0[j]))
+        if best is None:
+            best = Q
+        best = np.where((good & ~ok)[:, None], Q, best)
+        ok |= good
+    out = best[ok][:, var]
+    if bounds is not None:
+        b = np.asarray(bounds, dtype=float).reshape(k, 2)
+        out = np.clip(out, b[:, 0], b[:, 1])
+    return out
+
+
+def _wrap_pi(x):
+    return np.remainder(np.asarray(x, dtype=float) + np.pi, 2 * np.pi) - np.pi
+
+
 # ----------------------------------------------------------------------------------------
 # choosing starts
 
@@ -434,7 +535,9 @@ def global_starts(
     pose pairs of :func:`cellplace.continuity.close_pairs`, ``flange2box`` in the visiting
     order). Every score on all poses then adds the motion term (:func:`score_candidates`),
     :data:`MOTION_RESCORE` times more candidates are re-scored on every pose (the screening
-    subset has no neighbours, so it scores per-pose feasibility only), and a box of at most
+    subset has no neighbours, so it scores per-pose feasibility only), the best
+    :data:`TURN_PER_START` per start of them by the screening also compete turned about axis 1
+    into one chart of joint 1 (:func:`turned_candidates`), and a box of at most
     :data:`MOTION_POLISH_POSES` poses is polished on all of them with the motion term.
     """
     p0 = np.asarray(p0, dtype=float).reshape(6)
@@ -470,6 +573,11 @@ def global_starts(
     keep = np.lexsort((dist, coarse))[: max(n_starts, rescore)]
     keep = np.union1d(keep, [0])  # C0 always competes on every pose
     Xk, dk = X[keep], dist[keep]
+    if motion:  # candidates straddling joint 1's stop also compete turned into one chart
+        turn = keep[np.lexsort((dist[keep], coarse[keep]))][: TURN_PER_START * n_starts]
+        Xt = turned_candidates(robot, configuration, S, world2base, p0, var, X[turn], margins, b)
+        dt = np.sqrt(np.sum(weighted_delta(Xt, x0, var, angle_scale) ** 2, axis=1))
+        Xk, dk = np.vstack([Xk, Xt]), np.concatenate([dk, dt])
     fine = scorer(S, close)(Xk)
     pick = select_starts(Xk, fine, var, angle_scale, n_starts, min_distance, tiebreak=dk)
     starts, scores = Xk[pick], fine[pick]

@@ -386,3 +386,149 @@ def test_infinite_bounds_are_no_bounds(hard):
     none = gs.global_starts(**a, bounds=None, n_candidates=128)
     inf = gs.global_starts(**a, bounds=problem.bounds, n_candidates=128)  # the Problem's (k, 2) of +-inf
     assert np.array_equal(none[0], inf[0]) and np.array_equal(none[1], inf[1])
+
+
+# ---------------------------------------------------------------------------------------
+# one motion: candidates turned about axis 1 into one chart of joint 1
+
+
+def _behind_staubli(margin_deg=2.0):
+    """A Stäubli TX2-140 (joint 1 +-180 deg) with a 3 x 4 box behind it, straddling q1's stop:
+    the plain arrays of global_starts and the candidate x (x, y, z, a free)."""
+    robot = load_robot("staubli-tx2-140")
+    index = np.array([(k, m) for k in range(3) for m in range(4)])
+    slot2box = tf.frame_from_xyzabc(
+        np.c_[index * 0.06, np.zeros(len(index))], np.tile([0.0, np.pi, 0.0], (len(index), 1))
+    )
+    tool = tf.frame_from_xyzabc(np.array([0.0, 0.0, 0.1]), np.zeros(3))
+    p0 = np.array([-0.9, -0.09, 0.2, 0.3, 0.0, 0.0])  # the box's middle slot on the -x axis: q1 near +-180
+    args = dict(
+        robot=robot,
+        configuration=0,
+        flange2box=slot2box @ tf.invert(tool),
+        world2base=np.eye(4),
+        p0=p0,
+        var=(0, 1, 2, 3),
+        margins=np.full(6, margin_deg * DEG),
+    )
+    return args, index, p0[[0, 1, 2, 3]]
+
+
+def _joints(args, X):
+    P = np.tile(args["p0"], (len(X), 1))
+    P[:, list(args["var"])] = X
+    C = args["world2base"] @ gs.box_frames(P)
+    F = C[:, None] @ args["flange2box"][None]
+    return solve_branch(args["robot"], F.reshape(-1, 4, 4), args["configuration"]).q.reshape(len(X), -1, 6)
+
+
+def test_turned_candidates_move_joint_1_only_into_one_chart():
+    args, _, x = _behind_staubli()
+    q = _joints(args, x[None])[0]
+    assert q[:, 0].max() > 170 * DEG and q[:, 0].min() < -170 * DEG  # the poses straddle the stop
+    kw = {k: args[k] for k in ("robot", "configuration", "flange2box", "world2base", "p0", "var", "margins")}
+    Xt = gs.turned_candidates(X=x[None], **kw)
+    assert Xt.shape == (2, 4)
+    np.testing.assert_allclose(Xt[:, 2], x[2])  # z unchanged (axis 1 vertical)
+    qt = _joints(args, Xt)
+    # every joint but q1 unchanged, q1 shifted by one angle for all poses (mod a turn)
+    np.testing.assert_allclose(qt[:, :, 1:], np.broadcast_to(q[:, 1:], qt[:, :, 1:].shape), atol=1e-9)
+    shift = np.remainder(qt[:, :, 0] - q[None, :, 0] + np.pi, 2 * np.pi) - np.pi
+    np.testing.assert_allclose(shift, shift[:, :1] * np.ones_like(shift), atol=1e-9)
+    # the smallest turns: the arc's end sits TURN_INSET inside the margin, one turn each way
+    lo = args["robot"].lower[0] + 2 * DEG + gs.TURN_INSET
+    hi = args["robot"].upper[0] - 2 * DEG - gs.TURN_INSET
+    q1 = args["robot"].wrap_into_limits(qt)[:, :, 0]
+    assert np.isclose(q1[0].min(), lo, atol=1e-9) and q1[0].max() < hi  # turned up: off the lower stop
+    assert np.isclose(q1[1].max(), hi, atol=1e-9) and q1[1].min() > lo  # turned down: off the upper stop
+    assert shift[0, 0] > 0 > shift[1, 0]
+    # hand-worked: q1's arc is [q_min, q_max] across 180 deg (unwrapped q_max' = q_max - 360 < ...)
+    arc = np.sort(np.remainder(q[:, 0], 2 * np.pi))  # all near 180 deg: one side of 0..2pi
+    assert np.isclose(shift[0, 0], lo - (arc[0] - 2 * np.pi), atol=1e-9)
+    assert np.isclose(shift[1, 0], hi - arc[-1], atol=1e-9)
+
+
+def test_turned_candidates_score_as_one_motion():
+    args, index, x = _behind_staubli(margin_deg=0.0)  # no margin: every pose within its limits
+    from cellplace import continuity as ct
+
+    close = ct.close_pairs(index)
+    kw = {k: args[k] for k in ("robot", "configuration", "flange2box", "world2base", "p0", "var", "margins")}
+    Xt = gs.turned_candidates(X=x[None], **kw)
+    full = np.tile(args["p0"], (3, 1))
+    full[:, :4] = np.vstack([x, Xt])
+    per_pose = gs.score_candidates(args["robot"], 0, args["flange2box"], np.eye(4), full, args["margins"])
+    motion = gs.score_candidates(args["robot"], 0, args["flange2box"], np.eye(4), full, args["margins"], close=close)
+    assert per_pose[0] == 0 and motion[0] > 0  # per pose feasible, but joint 1 passes its stop
+    np.testing.assert_array_equal(motion[1:], 0.0)  # turned: one motion (the exact check agrees)
+    r = args["robot"]
+    for q in _joints(args, Xt):
+        assert ct.continuity(q, r.lower, r.upper, index).continuous
+
+
+def test_turned_candidates_only_where_a_turn_is_possible_and_needed():
+    args, _, x = _behind_staubli()
+    kw = {k: args[k] for k in ("robot", "configuration", "flange2box", "world2base", "p0", "margins")}
+    one = gs.turned_candidates(var=args["var"], X=x[None], **kw)
+    # already on one chart: nothing to turn
+    assert gs.turned_candidates(var=args["var"], X=one, **kw).shape == (0, 4)
+    # the yaw fixed: a turn about axis 1 changes a, so it is not a candidate of these variables
+    assert gs.turned_candidates(var=(0, 1, 2), X=x[None, :3], **kw).shape == (0, 3)
+    # bounds clip the turned rows
+    b = np.array([[-1.0, 1.0], [-1.0, 1.0], [0.0, 1.0], [0.2, 0.4]])
+    assert np.all(gs.turned_candidates(var=args["var"], X=x[None], bounds=b, **kw)[:, 3] <= 0.4)
+    # a joint 1 of less than a turn has no stop to straddle per pose: no turned rows
+    kr6 = load_robot("kuka-kr6-r700-sixx")
+    assert gs.turned_candidates(var=args["var"], X=x[None], **dict(kw, robot=kr6)).shape == (0, 4)
+
+
+def _hard_family_job(i):
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    import hard_jobs
+
+    return hard_jobs.make_job(i)
+
+
+def test_motion_stage_finds_the_one_motion_side_of_joint_1s_stop():
+    """Hard job 2 (benchmarks/hard_jobs.py, Stäubli TX2-140, x y z a bounded, continuity on):
+    its nearest frames straddle joint 1's +-180 deg stop. Without turned candidates the
+    stage's one-motion starts were 1.83 and 2.17 m from C0 (and optimize ended 1.39 m away);
+    turned, the best start is a one-motion frame within 1 m, near the reference search's
+    978.7 mm, and the run from it reaches that."""
+    job = _hard_family_job(2)
+    problem = problem_from_job(job)
+    assert problem.motion is not None
+    a = stage_args(problem)
+    a["close"] = problem.motion.close
+    starts, scores = gs.global_starts(**a)
+    d = np.sqrt(
+        np.sum(gs.weighted_delta(starts, problem.p0[list(problem.var)], problem.var, problem.angle_scale) ** 2, axis=1)
+    )
+    assert scores[0] == 0 and d[0] < 1.0
+    assert feasible_many(problem, starts[:1])[0]  # score 0: one motion by the exact check
+    r = optimize(problem, x0=starts[0], maxiter=job.optimize.max_iterations, report_tolerance=False)
+    assert r.feasible and r.distance < 0.9787 * 1.01
+
+
+def test_motion_stage_with_turns_is_thread_independent():
+    code = textwrap.dedent(
+        f"""
+        import sys
+        sys.path.insert(0, {str(ROOT / "benchmarks")!r})
+        import hard_jobs
+        from cellplace import search as gs, transforms as tf
+        from cellplace.optimize import problem_from_job
+        p = problem_from_job(hard_jobs.make_job(2))
+        st, sc = gs.global_starts(p.robot, p.configuration, p.slot2box @ tf.invert(p.tool),
+                                  tf.invert(p.base2world), p.p0, p.var, p.bounds, p.angle_scale,
+                                  p.joint_margins(), n_candidates=512, close=p.motion.close)
+        print(st.tobytes().hex(), sc.tobytes().hex())
+        """
+    )
+    outs = []
+    for threads in ("1", "2"):
+        env = dict(os.environ, OMP_NUM_THREADS=threads, OPENBLAS_NUM_THREADS=threads, MKL_NUM_THREADS=threads)
+        run = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120)
+        assert run.returncode == 0, run.stderr
+        outs.append(run.stdout)
+    assert outs[0] == outs[1] and len(outs[0]) > 100
