@@ -104,8 +104,12 @@ class MotionContinuity(_Constraint):
         return g, _with_t(J, 0.0, epigraph)
 
 
-def continuity_rows(problem, res, derivatives=True):
-    """The rows ``g`` ``(M,)`` and their Jacobian ``(M, k)`` (see the module text)."""
+def continuity_rows(problem, res, derivatives=True, allow=None):
+    """The rows ``g`` ``(M,)`` and their Jacobian ``(M, k)`` (see the module text).
+
+    ``allow`` ``(N, 6)`` (rad, optional): per pose the worst-case change of each joint under
+    a frame error (:mod:`.tolerance`): the chart rows keep it from the stop (``H - allow``,
+    as the tolerant limit rows) and the travel rows from ``TRAVEL`` (``T - allow_a - allow_b``)."""
     pairs = problem.motion
     r = problem.robot
     q = res.q
@@ -132,6 +136,8 @@ def continuity_rows(problem, res, derivatives=True):
     # q4 = 180 at every pose, on its stop): its rows are the constant H / 2 (a row of value 0
     # with a noise gradient would only confuse the solver's QP).
     H = H - CHART_EPS
+    if allow is not None:
+        H = np.maximum(H - allow[:, joints], 1e-6)  # (N, J)
     e = c - mid[joints]
     still = spread < CHART_EPS
     g = np.where(still, 0.5 * H, (H * H - e * e) / (2 * H))
@@ -142,10 +148,11 @@ def continuity_rows(problem, res, derivatives=True):
     # travel rows: close pairs
     a, b = pairs.close[:, 0], pairs.close[:, 1]
     delta = _wrap(q[b][:, joints] - q[a][:, joints])
-    gs.append(((TRAVEL * TRAVEL - delta * delta) / (2 * TRAVEL)).ravel())
+    T = TRAVEL if allow is None else np.maximum(TRAVEL - allow[a][:, joints] - allow[b][:, joints], 1e-6)
+    gs.append(((T * T - delta * delta) / (2 * T)).ravel())
     if derivatives:
         dd = dq[:, b][:, :, joints] - dq[:, a][:, :, joints]
-        Js.append((-(delta / TRAVEL)[None] * dd).reshape(dq.shape[0], -1).T)
+        Js.append((-(delta / T)[None] * dd).reshape(dq.shape[0], -1).T)
 
     # wrist rows: close pairs
     theta = r.theta_from_q(q)

@@ -231,7 +231,8 @@ def criterion_phase(
         # keeping both would hand SLSQP (nearly) parallel active rows, a degenerate QP
         cons = [c for c in cons if not _superseded(c)]
     cons += list(extra) + cell_constraints(problem)
-    if problem.motion is not None:  # one motion: the continuity rows (optimize: continuity)
+    if problem.motion is not None and not any(getattr(c, "covers_motion", False) for c in extra):
+        # one motion: the continuity rows (optimize: continuity; a tolerance's rows include them)
         from .continuity import MotionContinuity
 
         cons.append(MotionContinuity())

@@ -78,6 +78,10 @@ CHECK_BLOCK = 20_000
 #: WCP rows, sine for the wrist): rows above it at a phase's start are left out, and rejoin
 #: if a solve brings them below a quarter of it (:class:`~cellplace.optimize.constraints._Family`)
 TOL_SCREEN = 0.5
+#: with continuity on, a requested tolerance's rows also narrow the continuity rows by the
+#: joint allowances (:class:`TolerantMargins`); False: the motion is only verified, as before
+#: (kept for comparisons: tests/test_tolerance_motion.py)
+MOTION_ALLOWANCES = True
 #: what can fail at a pose, in the order of the columns of :func:`pose_slacks`
 FAILURES = (
     "reach",
@@ -538,7 +542,14 @@ class TolerantMargins:
     * WCP radius: ``(r_hi - r - a_r) / reach >= 0`` and ``(r - r_lo - a_r) / reach >= 0``
       (:func:`workspace_radii`: ``reach_margin`` and ``min_elbow`` included);
     * axis-1 gap: ``(gap - 1e-6 - a_gap) / reach^2 >= 0``;
-    * with ``min_wrist``: ``|sin q5| - sin(min_wrist) - a_sin5 >= 0``.
+    * with ``min_wrist``: ``|sin q5| - sin(min_wrist) - a_sin5 >= 0``;
+    * with continuity on (``problem.motion``) and a requested tolerance (not ``robust``): the
+      continuity rows (:func:`~cellplace.optimize.continuity.continuity_rows`) with the joint
+      allowances: a chart row keeps ``a_nj`` from the stop (``A = H - m - CHART_EPS - a_nj``,
+      the limit rows' bound), a travel row of a close pair ``(a, b)`` keeps
+      ``a_aj + a_bj`` below ``TRAVEL`` (``|d(q_b - q_a)| <= |dq_a| + |dq_b|``); the wrist rows
+      as they are. These replace the criterion phase's plain continuity rows
+      (:attr:`covers_motion`).
 
     ``allow``: :class:`Allowances` for ``Delta`` (None: none, the design keys only);
     ``factor`` the second-order factor. ``robust``: the allowance is ``t`` times that
@@ -550,6 +561,12 @@ class TolerantMargins:
     factor: float = 1.0
     robust: bool = False
     screen: float = TOL_SCREEN
+
+    @property
+    def covers_motion(self):
+        """Whether these rows include the continuity rows (with allowances): the criterion
+        phase then leaves its plain ones out (parallel rows, a degenerate QP)."""
+        return self.allow is not None and not self.robust and MOTION_ALLOWANCES
 
     def _parts(self, problem, t):
         n = problem.n_poses
@@ -594,6 +611,13 @@ class TolerantMargins:
             gs.append(np.abs(res.sin_q5) - math.sin(problem.min_wrist + DESIGN_EPS) - aw)
             Js.append((sg[None] * _dsin5(problem, res)).T)
             Ts.append(-bw)
+        if self.covers_motion and getattr(problem, "motion", None) is not None:
+            from .continuity import continuity_rows
+
+            gm, Jm = continuity_rows(problem, res, allow=aq)
+            gs.append(gm)
+            Js.append(Jm)
+            Ts.append(np.zeros(gm.size))
         g = np.concatenate(gs)
         J = np.vstack(Js)
         if epigraph:
