@@ -532,3 +532,25 @@ def test_motion_stage_with_turns_is_thread_independent():
         assert run.returncode == 0, run.stderr
         outs.append(run.stdout)
     assert outs[0] == outs[1] and len(outs[0]) > 100
+
+
+def test_one_motion_run_from_a_start_finds_the_per_pose_optimum_first():
+    """Hard job 12 (Stäubli TX2-140, all six free, continuity on): from a one-motion global
+    start the per-pose optimum (1572.6 mm, one motion) is also the motion's. The local run's
+    per-pose phase must be the per-pose optimiser's (the nearest objective's ball bounds through
+    its feasible start); without them SLSQP stepped into another basin (2052 mm) while the
+    per-pose run from the same start reached 1572.6 mm."""
+    job = _hard_family_job(12)
+    problem = problem_from_job(job)
+    assert problem.motion is not None
+    a = stage_args(problem)
+    design = gs.candidate_design(a["p0"], a["var"], None, gs.DEFAULT_CANDIDATES, 0, a["robot"], a["flange2box"],
+                                 a["world2base"], configuration=a["configuration"])  # fmt: skip
+    start = design[1483]  # one of the stage's starts (a one-motion candidate 2.63 m from C0)
+    assert feasible_many(problem, start[None])[0]
+    kw = dict(maxiter=job.optimize.max_iterations, report_tolerance=False, x0=start)
+    per_pose = optimize(dataclasses.replace(problem, motion=None), **kw)
+    motion = optimize(problem, **kw)
+    assert per_pose.feasible and feasible_many(problem, per_pose.x[None])[0]  # one motion too
+    assert motion.feasible and motion.distance <= per_pose.distance + 1e-6
+    assert motion.distance < 1.611  # the reference search's one-motion frame: 1611.0 mm

@@ -211,7 +211,7 @@ def relaxed_criterion(problem, objective, x, q_ref, solver, maxiter, rec):
     free = relaxed(problem)
     feasible = exact_status(free, x)[0]
     xr, qr = objective.warm_start(free, x, feasible, q_ref)
-    ph, exact = criterion_phase(free, objective, xr, qr, solver, maxiter, rec)
+    ph, exact = criterion_phase(free, objective, xr, qr, solver, maxiter, rec, ball=feasible)
     if exact[0] and motion_ok(problem, exact[3]):
         return ph, exact
     ph.name = f"{ph.name} per pose"
