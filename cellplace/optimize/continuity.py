@@ -204,16 +204,22 @@ def relaxed_criterion(problem, objective, x, q_ref, solver, maxiter, rec):
     start with a break violates (SLSQP then often wanders far). Returns ``(PhaseResult,
     exact)`` with ``exact`` the :func:`~.problem.exact_status` of ``problem`` at its end,
     or ``(PhaseResult, None)`` when the relaxed end is not one motion (the phase is then
-    named ``<objective> per pose`` and the caller runs the constrained phase)."""
+    named ``<objective> per pose`` and the caller runs the constrained phase).
+
+    From a feasible start the phase is the per-pose optimiser's (the objective's ball bounds
+    through the start: SLSQP cannot step off into another basin); if its end is not one
+    motion, the phase runs once more with the plain bounds (it may end in another per-pose
+    optimum that is one motion) and that run is the one returned."""
     from .phases import criterion_phase
     from .problem import exact_status
 
     free = relaxed(problem)
     feasible = exact_status(free, x)[0]
     xr, qr = objective.warm_start(free, x, feasible, q_ref)
-    ph, exact = criterion_phase(free, objective, xr, qr, solver, maxiter, rec, ball=feasible)
-    if exact[0] and motion_ok(problem, exact[3]):
-        return ph, exact
+    for ball in (True, False) if feasible else (False,):
+        ph, exact = criterion_phase(free, objective, xr, qr, solver, maxiter, rec, ball=ball)
+        if exact[0] and motion_ok(problem, exact[3]):
+            return ph, exact
     ph.name = f"{ph.name} per pose"
     ph.feasible = False
     return ph, None
