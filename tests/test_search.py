@@ -554,3 +554,35 @@ def test_one_motion_run_from_a_start_finds_the_per_pose_optimum_first():
     assert per_pose.feasible and feasible_many(problem, per_pose.x[None])[0]  # one motion too
     assert motion.feasible and motion.distance <= per_pose.distance + 1e-6
     assert motion.distance < 1.611  # the reference search's one-motion frame: 1611.0 mm
+
+
+def test_per_pose_phase_uses_the_ball_then_the_plain_bounds(monkeypatch):
+    """relaxed_criterion from a feasible start: the ball-bounded phase first (the per-pose
+    optimiser's); its end on the paper job is not one motion (joint 3 and 6 wrap), so the phase
+    runs again with the plain bounds, and with neither end one motion the caller is told so."""
+    from cellplace.optimize import continuity as oc
+    from cellplace.optimize import phases
+    from cellplace.optimize.objectives import get
+    from cellplace.optimize.phases import Recorder
+
+    job = load_job(ROOT / "jobs" / "paper-5x6.yaml")
+    problem = dataclasses.replace(problem_from_job(job), p0=np.array([0.35, -0.125, 0.0, 0.0, 0.0, 0.0]), layout=None)
+    x = problem.start()
+    assert exact_status(dataclasses.replace(problem, motion=None), x)[0] and not exact_status(problem, x)[0]
+    calls = []
+    real = phases.criterion_phase
+
+    def spy(*args, **kw):
+        calls.append(kw.get("ball"))
+        return real(*args, **kw)
+
+    monkeypatch.setattr(phases, "criterion_phase", spy)
+    rec = Recorder(1000)
+    ph, exact = oc.relaxed_criterion(problem, get("nearest"), x, exact_status(problem, x)[3], "slsqp", 200, rec)
+    assert calls == [True, False] and exact is None and ph.name.endswith("per pose")
+    # from a start that is not feasible per pose: the plain bounds only (no ball through it)
+    calls.clear()
+    far = x + np.array([2.0, 0.0, 0.0, 0.0])
+    assert not exact_status(dataclasses.replace(problem, motion=None), far)[0]
+    oc.relaxed_criterion(problem, get("nearest"), far, None, "slsqp", 200, Recorder(1000))
+    assert calls == [False]
