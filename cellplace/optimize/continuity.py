@@ -217,9 +217,12 @@ def relaxed_criterion(problem, objective, x, q_ref, solver, maxiter, rec):
     feasible = exact_status(free, x)[0]
     xr, qr = objective.warm_start(free, x, feasible, q_ref)
     for ball in (True, False) if feasible else (False,):
+        mark = len(getattr(rec, "iterates", ()))
         ph, exact = criterion_phase(free, objective, xr, qr, solver, maxiter, rec, ball=ball)
         if exact[0] and motion_ok(problem, exact[3]):
             return ph, exact
+        if ball and hasattr(rec, "iterates"):
+            del rec.iterates[mark:]  # the caller's salvage looks along the returned phase's iterates only
     ph.name = f"{ph.name} per pose"
     ph.feasible = False
     return ph, None
