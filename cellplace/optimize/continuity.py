@@ -209,19 +209,25 @@ def relaxed_criterion(problem, objective, x, q_ref, solver, maxiter, rec):
     From a feasible start the phase is the per-pose optimiser's (the objective's ball bounds
     through the start: SLSQP cannot step off into another basin); if its end is not one
     motion, the phase runs once more with the plain bounds (it may end in another per-pose
-    optimum that is one motion) and that run is the one returned."""
+    optimum that is one motion) and that run is the one returned (its record counts both
+    solves' iterations and evaluations)."""
     from .phases import criterion_phase
     from .problem import exact_status
 
     free = relaxed(problem)
     feasible = exact_status(free, x)[0]
     xr, qr = objective.warm_start(free, x, feasible, q_ref)
+    nit = nfev = 0  # of a ball-bounded solve before: counted in the returned phase's record
     for ball in (True, False) if feasible else (False,):
         mark = len(getattr(rec, "iterates", ()))
         ph, exact = criterion_phase(free, objective, xr, qr, solver, maxiter, rec, ball=ball)
+        ph.nit, ph.nfev = ph.nit + nit, ph.nfev + nfev
         if exact[0] and motion_ok(problem, exact[3]):
             return ph, exact
-        if ball and hasattr(rec, "iterates"):
+        if not ball or rec.exhausted:
+            break
+        nit, nfev = ph.nit, ph.nfev
+        if hasattr(rec, "iterates"):
             del rec.iterates[mark:]  # the caller's salvage looks along the returned phase's iterates only
     ph.name = f"{ph.name} per pose"
     ph.feasible = False
