@@ -570,7 +570,15 @@ def test_allowances_hold_the_angles_and_the_tolerant_rows_get_their_columns(wide
         g, J = rows.values(problem, res, xx, epigraph=rows.robust)
         fd = _fd_jacobian(lambda v: rows.values(problem, at(v[: problem.n_vars]), v, epigraph=rows.robust)[0], xx)
         np.testing.assert_allclose(J.toarray(), fd, atol=1e-5)
-        assert (J.toarray()[:, problem.layout.angle_slice] != 0).sum(axis=1).max() == 1
+        per_row = (J.toarray()[:, problem.layout.angle_slice] != 0).sum(axis=1)
+        # per-pose rows move with their own pose's angle; the motion rows with the allowances
+        # (tolerance, continuity on: last) with the angles of both poses of a pair
+        m = 0
+        if rows.covers_motion and problem.motion is not None:
+            from cellplace.optimize.continuity import continuity_rows
+
+            m = continuity_rows(problem, res, derivatives=False)[0].size
+        assert per_row[: per_row.size - m].max() == 1 and per_row.max() <= 2
 
 
 def test_a_requested_tolerance_is_held_with_the_angles(wide_job):

@@ -143,8 +143,12 @@ class MotionContinuity(_Constraint):
         return g, (_with_t(J, 0.0, epigraph) if derivatives else None)
 
 
-def continuity_rows(problem, res, derivatives=True):
-    """The rows ``g`` ``(M,)`` and their Jacobian ``(M, k)`` (see the module text)."""
+def continuity_rows(problem, res, derivatives=True, allow=None):
+    """The rows ``g`` ``(M,)`` and their Jacobian ``(M, k)`` (see the module text).
+
+    ``allow`` ``(N, 6)`` (rad, optional): per pose the worst-case change of each joint under
+    a frame error (:mod:`.tolerance`): the chart rows keep it from the stop (``H - allow``,
+    as the tolerant limit rows) and the travel rows from ``TRAVEL`` (``T - allow_a - allow_b``)."""
     pairs = problem.motion
     r = problem.robot
     q = res.q
@@ -180,6 +184,8 @@ def continuity_rows(problem, res, derivatives=True):
     # q4 = 180 at every pose, on its stop): its rows are the constant H / 2 (a row of value 0
     # with a noise gradient would only confuse the solver's QP).
     H = H - CHART_EPS
+    if allow is not None:
+        H = np.maximum(H - allow[:, joints], 1e-6)  # (N, J)
     e = c - mid[joints]
     still = spread < CHART_EPS
     g = np.where(still, 0.5 * H, (H * H - e * e) / (2 * H))
@@ -195,12 +201,13 @@ def continuity_rows(problem, res, derivatives=True):
     # travel rows: close pairs
     a, b = pairs.close[:, 0], pairs.close[:, 1]
     delta = _wrap(q[b][:, joints] - q[a][:, joints])
-    gs.append(((TRAVEL * TRAVEL - delta * delta) / (2 * TRAVEL)).ravel())
+    T = TRAVEL if allow is None else np.maximum(TRAVEL - allow[a][:, joints] - allow[b][:, joints], 1e-6)
+    gs.append(((T * T - delta * delta) / (2 * T)).ravel())
     if derivatives:
         dd = dq[:, b][:, :, joints] - dq[:, a][:, :, joints]
-        Js.append((-(delta / TRAVEL)[None] * dd).reshape(dq.shape[0], -1).T)
+        Js.append((-(delta / T)[None] * dd).reshape(dq.shape[0], -1).T)
         if diag is not None:  # a pair's row moves with both poses' angles
-            w = -(delta / TRAVEL)
+            w = -(delta / T)
             nj = len(joints)
             Js[-1] = problem.jacobian(
                 Js[-1],
@@ -293,16 +300,31 @@ def relaxed_criterion(problem, objective, x, q_ref, solver, maxiter, rec):
     start with a break violates (SLSQP then often wanders far). Returns ``(PhaseResult,
     exact)`` with ``exact`` the :func:`~.problem.exact_status` of ``problem`` at its end,
     or ``(PhaseResult, None)`` when the relaxed end is not one motion (the phase is then
-    named ``<objective> per pose`` and the caller runs the constrained phase)."""
+    named ``<objective> per pose`` and the caller runs the constrained phase).
+
+    From a feasible start the phase is the per-pose optimiser's (the objective's ball bounds
+    through the start: SLSQP cannot step off into another basin); if its end is not one
+    motion, the phase runs once more with the plain bounds (it may end in another per-pose
+    optimum that is one motion) and that run is the one returned (its record counts both
+    solves' iterations and evaluations)."""
     from .phases import criterion_phase
     from .problem import exact_status
 
     free = relaxed(problem)
     feasible = exact_status(free, x)[0]
     xr, qr = objective.warm_start(free, x, feasible, q_ref)
-    ph, exact = criterion_phase(free, objective, xr, qr, solver, maxiter, rec)
-    if exact[0] and motion_ok(problem, exact[3]):
-        return ph, exact
+    nit = nfev = 0  # of a ball-bounded solve before: counted in the returned phase's record
+    for ball in (True, False) if feasible else (False,):
+        mark = len(getattr(rec, "iterates", ()))
+        ph, exact = criterion_phase(free, objective, xr, qr, solver, maxiter, rec, ball=ball)
+        ph.nit, ph.nfev = ph.nit + nit, ph.nfev + nfev
+        if exact[0] and motion_ok(problem, exact[3]):
+            return ph, exact
+        if not ball or rec.exhausted:
+            break
+        nit, nfev = ph.nit, ph.nfev
+        if hasattr(rec, "iterates"):
+            del rec.iterates[mark:]  # the caller's salvage looks along the returned phase's iterates only
     ph.name = f"{ph.name} per pose"
     ph.feasible = False
     return ph, None
