@@ -514,10 +514,6 @@ def refuse_cell_options(cell, config=None, objective=None, search=None, export_f
     refuse_options(cell, config=config)
     if objective == "robust":
         raise InputError(cell.file, "(option --objective)", "the robust objective is not available for cells")
-    if (search or {}).get("workers") is not None:  # --starts, --candidates, --seed: the cell's global stage
-        raise InputError(
-            cell.file, "(option --workers)", "--workers is not for a cell job: a cell's starts run in one process"
-        )
 
 
 def optimize_cell_file(

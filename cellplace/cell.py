@@ -224,10 +224,6 @@ def cell_from_data(data, file="<job>", job_dir=None):
     # ``continuity`` (default true, as a job's): the whole cell one motion along ``order``
     # (docs/job-files.md, "Cells"); every station's Job carries the cell's value
     spec = read_optimize(of, **units)
-    if of.value is not None and of.has("search") and "workers" in (of["search"].value or {}):
-        raise of["search"]["workers"].error(
-            "not for a cell: its starts run in one process; expected starts, candidates and seed only"
-        )
     _check_cell_optimize(top, spec, robot, base2world, base_vars)
     if spec.objective not in CELL_OBJECTIVES:
         raise of["objective"].error(
@@ -519,7 +515,7 @@ def optimize_cell_job(cell, solver=None, objective=None, progress=None, toleranc
             "nothing to optimise: the base and every station are fixed; give some variables, "
             "or run 'cellplace check' on the cell",
         )
-    given = {k: v for k, v in (search or {}).items() if v is not None and k != "workers"}
+    given = {k: v for k, v in (search or {}).items() if v is not None}
     out = optimize_cell_global(
         problem,
         solver=solver or spec.solver,

@@ -737,7 +737,7 @@ def cell_search_record(out):
         }
         for r in rec["runs"]
     ]
-    doc = {k: rec[k] for k in ("candidates", "starts_requested", "seed", "skipped", "chosen")}
+    doc = {k: rec[k] for k in ("candidates", "starts_requested", "seed", "workers", "skipped", "chosen")}
     doc["certificate"] = rec.get("certificate")
     doc["runs"] = runs  # their seconds, the global stage's and the proof's: under "timing"
     return doc

@@ -194,7 +194,7 @@ def test_infeasible_cell_in_a_batch_writes_its_files_and_says_proved(runner, mix
 
 @pytest.mark.parametrize(
     "option, value",
-    [("--workers", "2")],  # --starts, --candidates, --seed: the cell's global stage (tests/test_cell_search.py)
+    [("--config", "front-up-noflip")],  # --starts, --candidates, --seed, --workers: the cell's global stage
 )
 def test_cell_refuses_what_it_does_not_take_in_one_line(runner, mixed, tmp_path, option, value):
     extra = []

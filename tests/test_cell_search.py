@@ -580,18 +580,41 @@ def test_search_options_on_the_command_line_and_in_the_file(runner, tmp_path):
     assert "timing" not in doc
 
 
-def test_workers_refused_for_a_cell_in_the_file_and_on_the_command_line(runner, tmp_path):
+def test_workers_give_the_same_runs_as_one_process():
+    """``workers: 2`` runs the starts in a spawned pool: the same bytes as one process (the
+    chosen layout and every run's record but its seconds)."""
+    cell = load_cell(CELL3)
+    _, one = _run(cell, budget=SearchSpec(starts=3, candidates=256, seed=1, workers=1))
+    _, two = _run(cell, budget=SearchSpec(starts=3, candidates=256, seed=1, workers=2))
+    assert one.result.starts == two.result.starts > 2  # the pool ran (more than one start)
+    assert one.result.x.tobytes() == two.result.x.tobytes()
+    drop = ("seconds",)
+    r1 = [{k: v for k, v in r.items() if k not in drop} for r in one.result.search["runs"]]
+    r2 = [{k: v for k, v in r.items() if k not in drop} for r in two.result.search["runs"]]
+    assert r1 == r2 and (one.result.search["workers"], two.result.search["workers"]) == (1, 2)
+
+
+def test_workers_taken_in_the_file_and_on_the_command_line(runner, tmp_path):
     text = CELL3.read_text(encoding="utf-8").replace(
-        "  solver: slsqp\n", "  solver: slsqp\n  search: {starts: 2, workers: 2}\n"
+        "  solver: slsqp\n", "  solver: slsqp\n  search: {starts: 2, candidates: 128, workers: 2}\n"
     )
     path = tmp_path / "cell.yaml"
     path.write_text(text, encoding="utf-8")
-    res = runner.invoke(cli, ["optimize", str(path)])
+    res = runner.invoke(cli, ["optimize", str(path), "--json", "--no-timing"])
+    assert res.exit_code == 0, res.output
+    doc = json.loads(res.stdout)
+    assert doc["search"]["workers"] == 2 and doc["verdict"] == "feasible"
+    res1 = runner.invoke(cli, ["optimize", str(path), "--json", "--no-timing", "--workers", "1"])
+    doc1 = json.loads(res1.stdout)
+    assert doc1["search"]["workers"] == 1
+    assert doc1["search"]["runs"] == doc["search"]["runs"]
+    assert (doc1["base"], doc1["stations"]) == (doc["base"], doc["stations"])
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(text.replace("workers: 2", "workers: 0"), encoding="utf-8")
+    res = runner.invoke(cli, ["optimize", str(bad)])
     assert res.exit_code == 2
     (line,) = res.stderr.strip().splitlines()
-    assert line.startswith(f"Error: {path}:") and "optimize.search.workers" in line and "one process" in line
-    res = runner.invoke(cli, ["optimize", str(CELL3), "--workers", "2"])
-    assert res.exit_code == 2 and "--workers is not for a cell job" in res.stderr
+    assert line.startswith(f"Error: {bad}:") and "search.workers" in line
 
 
 def test_same_bytes_with_one_and_two_blas_threads():

@@ -35,7 +35,9 @@ and the slacks of :meth:`~cellplace.optimize.keepout.StationLimits.exact` (table
 floor, design keys, station gap). Every reduction that decides a result is a sum along one
 candidate's poses, so a score does not depend on how candidates are blocked; the whole call
 runs on one BLAS thread (:func:`~cellplace.optimize.threads.one_blas_thread`), so the result
-is the same for any BLAS thread count. The starts run in this process (no pool for cells).
+is the same for any BLAS thread count. The starts' local runs run in this process or, with
+``budget.workers > 1``, in a spawned process pool (:func:`cellplace.search.map_starts`, each
+run on one BLAS thread): the same bytes for any number of workers.
 
 Proofs (:func:`prove_cell`, sound: only necessary conditions of the exact check, with the
 rounding the certificates concede, :mod:`cellplace.certificates`):
@@ -62,6 +64,7 @@ SI units (m, rad); no I/O.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import time
 
@@ -422,6 +425,14 @@ def _labelled(progress, i, n):
     return lambda phase, it, val: progress(f"start {i}/{n} {phase}", it, val)
 
 
+def _local_run(problem, solver, objective, maxiter, x0):
+    """One local run from ``x0`` (module level: picklable for the spawned process pool), on
+    one BLAS thread as in this process (the design and tolerance stages run outside
+    :func:`~cellplace.optimize.core.optimize`'s own limit)."""
+    with one_blas_thread():
+        return optimize_cell(problem, solver, objective, maxiter, None, x0=x0)
+
+
 def _search(problem, solver, objective, maxiter, progress, budget):
     """Steps 1-3 of the module docstring for one combination of configurations -> the best
     :class:`CellResult`, its ``result`` carrying ``starts`` and the ``search`` record."""
@@ -434,8 +445,12 @@ def _search(problem, solver, objective, maxiter, progress, budget):
         ts = time.perf_counter()
         X, sc = cell_starts(problem, budget)
         t_stage = time.perf_counter() - ts
-        for i, x in enumerate(X, start=1):
-            runs.append(optimize_cell(problem, solver, objective, maxiter, _labelled(progress, i, len(X)), x0=x))
+        if budget.workers > 1 and len(X) > 1:  # the same runs in spawned processes: the same results
+            fn = functools.partial(_local_run, problem, solver, objective, maxiter)
+            runs += gs.map_starts(fn, list(X), workers=budget.workers)
+        else:
+            for i, x in enumerate(X, start=1):
+                runs.append(optimize_cell(problem, solver, objective, maxiter, _labelled(progress, i, len(X)), x0=x))
         starts += list(X)
         scores += [float(s) for s in sc]
     best_i = min(range(len(runs)), key=lambda i: (rank(runs[i].result), i))
@@ -444,7 +459,7 @@ def _search(problem, solver, objective, maxiter, progress, budget):
         "candidates": int(budget.candidates),
         "starts_requested": int(budget.starts),
         "seed": int(budget.seed),
-        "workers": 1,
+        "workers": int(budget.workers),
         "global_seconds": float(t_stage),
         "skipped": skipped,
         "chosen": int(best_i),
@@ -491,8 +506,8 @@ def optimize_cell_global(
 ) -> CellResult:
     """The cell's local method from the start frames and from the global stage's starts; the
     best verified result (module docstring). ``budget`` a :class:`cellplace.job.SearchSpec`
-    (default 4 starts, 2048 candidates, seed 0; ``workers`` is not used: the starts run in
-    this process); ``auto`` per station (stacking order) whether its configuration is chosen
+    (default 4 starts, 2048 candidates, seed 0, one worker: ``workers > 1`` runs the starts
+    in a spawned process pool, the same results); ``auto`` per station (stacking order) whether its configuration is chosen
     (:func:`~cellplace.optimize.cell.optimize_cell_auto`, every combination searched);
     ``labels`` per station its poses' names for the proof's text.
 

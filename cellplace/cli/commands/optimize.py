@@ -132,8 +132,8 @@ def command(
     table; with --out each job writes DIR/<its path below the jobs' common folder>/.
     Each job runs as it would alone, with the same options (--export into its
     subfolder, --update its own file). A cell job (stations:) is one job, searched the same
-    way (--starts, --candidates, --seed); it takes no --workers. The exit code is the worst
-    of the jobs (2 > 1 > 0).
+    way (--starts, --candidates, --seed; --workers processes for its starts, the same result
+    for any number). The exit code is the worst of the jobs (2 > 1 > 0).
 
     --update rewrites only the frame's numbers in JOB (a one-line diff), and only when
     the job, loaded back, checks feasible in its own configuration; else exit 1 and JOB
