@@ -738,6 +738,8 @@ def cell_search_record(out):
         for r in rec["runs"]
     ]
     doc = {k: rec[k] for k in ("candidates", "starts_requested", "seed", "workers", "skipped", "chosen")}
+    if "configurations_searched" in rec:  # configuration: auto: the combinations given the global stage
+        doc["configurations_searched"] = [list(c) for c in rec["configurations_searched"]]
     doc["certificate"] = rec.get("certificate")
     doc["runs"] = runs  # their seconds, the global stage's and the proof's: under "timing"
     return doc

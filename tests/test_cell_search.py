@@ -466,6 +466,39 @@ def test_station_too_wide_for_the_reach_is_proved_in_every_configuration(config)
         assert _any_feasible(p, _box_samples(p, 8000, seed=c)) == (False, 0)
 
 
+def test_auto_screens_every_combination_and_searches_the_best():
+    """configuration: auto: every combination is screened by its run from the start frames;
+    the global stage runs for the best-ranked one only when that is feasible, and gives the
+    same bytes as searching that combination alone; no screened combination ranks better."""
+    from cellplace.optimize.cellsearch import _search
+    from cellplace.optimize.multistart import rank
+
+    cell = load_cell(JOBS / "cell-auto-keepout.yaml")
+    budget = SearchSpec(starts=2, candidates=256, seed=0)
+    problem, out = _run(cell, budget=budget)
+    tried = out.choice.tried
+    assert out.feasible and len(tried) >= 2
+    assert out.result.search["configurations_searched"] == [out.configurations]
+    assert all(rank(out.result) <= key for _, _, key in tried)
+    alone = _search(problem.with_configurations(out.configurations), "slsqp", "nearest", 200, None, budget)
+    assert alone.result.x.tobytes() == out.result.x.tobytes()
+    assert out.result.starts == len(tried) + alone.result.starts - 1  # one screening run per combination
+
+
+def test_auto_searches_every_combination_when_none_is_feasible():
+    """The two trays too far apart, one of them auto (two plausible configurations): no
+    combination's search finds a layout, so each got the global stage before the proof."""
+    text = APART.replace(
+        "    configuration: front-up-noflip\n    frame: {xyz: [800, 0, 0]}",
+        "    configuration: auto\n    frame: {xyz: [800, 0, 0]}",
+    )
+    _, out = _run(_cell(text), budget=SearchSpec(starts=1, candidates=64))
+    searched = out.result.search["configurations_searched"]
+    tried = [c for c, _, _ in out.choice.tried]
+    assert not out.feasible and out.result.verdict == "proved_infeasible" and len(tried) >= 2
+    assert sorted(map(tuple, searched)) == sorted(tried) and out.result.starts == 2 * len(tried)
+
+
 def test_fixed_base_branch_and_bound_proof_agrees_with_sampling():
     cell = _cell(FIXED_BASE_FAR)
     problem, out = _run(cell)

@@ -22,8 +22,11 @@ counterpart of :func:`cellplace.optimize.multistart.optimize_global`:
    verdict is ``not_found`` ("no feasible frame found from N starts": proves nothing).
 
 ``configuration: auto`` (:func:`~cellplace.optimize.cell.optimize_cell_auto`): every
-combination of configurations tried gets steps 1-3; the proof must hold for every
-configuration an auto station may take (all eight).
+combination of configurations tried gets step 1 (the screening: its rank decides the
+order); steps 2-3 run for the best :data:`AUTO_SEARCHED` combination(s), then for the next
+ones only while none searched is feasible (:func:`_auto_search`; the record's
+``configurations_searched``); the proof must hold for every configuration an auto station
+may take (all eight).
 
 The score of a candidate layout (m^2 + rad^2, 0 = every pose reachable, within the joint
 limits less the margins and every cell constraint kept)::
@@ -79,6 +82,7 @@ from .multistart import PROOF_CELLS, SAME_START, rank
 from .threads import one_blas_thread
 
 __all__ = [
+    "AUTO_SEARCHED",
     "CellCertificate",
     "SCREEN_POSES",
     "POLISH_POSES",
@@ -96,6 +100,9 @@ SCREEN_POSES = 12
 POLISH_POSES = 24
 #: candidate layouts x poses per batched exact transform (bounded memory, ~1 kB per pose)
 BLOCK_POSES = 8192
+#: ``configuration: auto``: combinations (best screened first) that get the global stage; further
+#: ones only while none of those searched is feasible
+AUTO_SEARCHED = 1
 
 
 # ----------------------------------------------------------------------------------------
@@ -433,11 +440,14 @@ def _local_run(problem, solver, objective, maxiter, x0):
         return optimize_cell(problem, solver, objective, maxiter, None, x0=x0)
 
 
-def _search(problem, solver, objective, maxiter, progress, budget):
+def _search(problem, solver, objective, maxiter, progress, budget, first=None):
     """Steps 1-3 of the module docstring for one combination of configurations -> the best
-    :class:`CellResult`, its ``result`` carrying ``starts`` and the ``search`` record."""
+    :class:`CellResult`, its ``result`` carrying ``starts`` and the ``search`` record.
+    ``first``: the local method's result from the start frames if already run (the
+    screening of ``configuration: auto``), else it is run here."""
     t0 = time.perf_counter()
-    first = optimize_cell(problem, solver, objective, maxiter, progress)
+    if first is None:
+        first = optimize_cell(problem, solver, objective, maxiter, progress)
     runs, starts, scores = [first], [problem.start()], [None]
     skipped = _skip_reason(first, objective, budget)
     t_stage = 0.0
@@ -507,8 +517,9 @@ def optimize_cell_global(
     """The cell's local method from the start frames and from the global stage's starts; the
     best verified result (module docstring). ``budget`` a :class:`cellplace.job.SearchSpec`
     (default 4 starts, 2048 candidates, seed 0, one worker: ``workers > 1`` runs the starts
-    in a spawned process pool, the same results); ``auto`` per station (stacking order) whether its configuration is chosen
-    (:func:`~cellplace.optimize.cell.optimize_cell_auto`, every combination searched);
+    in a spawned process pool, the same results); ``auto`` per station (stacking order)
+    whether its configuration is chosen (:func:`~cellplace.optimize.cell.optimize_cell_auto`,
+    every combination screened, the best searched: :func:`_auto_search`);
     ``labels`` per station its poses' names for the proof's text.
 
     The returned :class:`CellResult`'s ``result`` has ``starts`` (local runs made, over every
@@ -521,17 +532,16 @@ def optimize_cell_global(
     with one_blas_thread():  # (its first use imports scipy: before the clock starts)
         t0 = time.perf_counter()
         total = [0]
-
-        def local(p, solver_, objective_, maxiter_, progress_):
-            out = _search(p, solver_, objective_, maxiter_, progress_, budget)
-            total[0] += out.result.starts
-            return out
-
+        searched = None
         if auto is not None and any(auto):
-            best = optimize_cell_auto(problem, auto, solver, objective, maxiter, progress, local=local)
+            best, searched, n_runs = _auto_search(problem, auto, solver, objective, maxiter, progress, budget)
+            total[0] += n_runs
         else:
-            best = local(problem, solver, objective, maxiter, progress)
+            best = _search(problem, solver, objective, maxiter, progress, budget)
+            total[0] += best.result.starts
         record = dict(best.result.search)
+        if searched is not None:
+            record["configurations_searched"] = searched
         verdict, proof = ("feasible", None) if best.feasible else ("not_found", None)
         if not best.feasible:
             tp = time.perf_counter()
@@ -553,6 +563,49 @@ def optimize_cell_global(
             search=record,
         )
     return best
+
+
+def _auto_search(problem, auto, solver, objective, maxiter, progress, budget):
+    """``configuration: auto``: every combination :func:`optimize_cell_auto` tries is screened
+    with the local method from the start frames (run 0 of its search), then the global stage
+    (:func:`_search`, reusing that run) for the combinations in screened rank order: the best
+    :data:`AUTO_SEARCHED`, and further ones only while none of those searched is feasible.
+    Returns ``(best CellResult with its choice, searched combinations, local runs made)``.
+
+    The choice's ``tried`` entries of the searched combinations carry their searched results
+    (feasible, rank); the others their screening's. The best searched result ranks no worse
+    than its own screening run, so no worse than any combination not searched (screened
+    after it); a better optimum of a combination not searched can be missed (the price of
+    not searching every one)."""
+    screened = {}  # configurations -> (problem, local result, order)
+
+    def screen(p, solver_, objective_, maxiter_, progress_):
+        out = optimize_cell(p, solver_, objective_, maxiter_, progress_)
+        key = tuple(int(st.configuration) for st in p.stations)
+        screened.setdefault(key, (p, out, len(screened)))
+        return out
+
+    chosen = optimize_cell_auto(problem, auto, solver, objective, maxiter, progress, local=screen)
+    choice = chosen.choice
+    order = sorted(screened.items(), key=lambda kv: (rank(kv[1][1].result), kv[1][2]))
+    best, searched, n_runs = None, [], len(screened)
+    finals = {}
+    for n, (key, (p, first, _)) in enumerate(order):
+        if n >= AUTO_SEARCHED and best.feasible:
+            break
+        out = _search(p, solver, objective, maxiter, progress, budget, first=first)
+        out.configurations = list(key)
+        n_runs += out.result.starts - 1
+        searched.append(list(key))
+        finals[key] = out
+        if best is None or rank(out.result) < rank(best.result):
+            best = out
+    tried = []
+    for configs, feasible, key_rank in choice.tried:
+        f = finals.get(tuple(configs))
+        tried.append((configs, feasible, key_rank) if f is None else (configs, bool(f.feasible), rank(f.result)))
+    best.choice = dataclasses.replace(choice, tried=tried)
+    return best, searched, n_runs
 
 
 # ----------------------------------------------------------------------------------------
