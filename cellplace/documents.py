@@ -742,6 +742,11 @@ def cell_search_record(out):
         doc["configurations_searched"] = [list(c) for c in rec["configurations_searched"]]
     doc["certificate"] = rec.get("certificate")
     doc["runs"] = runs  # their seconds, the global stage's and the proof's: under "timing"
+    # starts not run: joined to the result from the start frames by feasible layouts (cellsearch.joined_to)
+    doc["dropped"] = [
+        {"start_variables": named(d["x"]), "score": d["score"], "joined_to_run": d["joined_to_run"]}
+        for d in rec.get("dropped", ())
+    ]
     return doc
 
 

@@ -28,6 +28,7 @@ from cellplace.optimize.cellsearch import (
     _slack_penalty,
     cell_design,
     cell_starts,
+    joined_to,
     optimize_cell_global,
     prove_cell,
     score_cells,
@@ -407,7 +408,29 @@ def test_bundled_cells_are_no_worse_than_the_local_method(name):
     _, out = _run(cell)
     assert out.feasible and local.feasible
     assert out.result.distance <= local.result.distance + 1e-6  # rank() compares distances to 1 um
-    assert out.result.starts > 1 and out.result.search["skipped"] is None
+    rec = out.result.search
+    assert rec["skipped"] is None and out.result.starts + len(rec["dropped"]) > 1  # the stage ran
+    assert rec["runs"][0]["distance"] == local.result.distance  # run 0 is the local method's run
+    for d in rec["dropped"]:  # a dropped start: joined to run 0's result by feasible layouts
+        assert d["joined_to_run"] == 0 and joined_to(problem, np.array([d["x"]]), local.result.x)[0]
+
+
+def test_joined_to_checks_the_whole_segment():
+    """A start is joined to a layout only if every sampled layout between them passes the
+    exact check: a segment through the infeasible start frames is not; a feasible layout is
+    joined to itself; the samples' count is what the check sees."""
+    problem = cell_problem_of(load_cell(CELL3))
+    out = optimize_cell(problem)
+    x = out.result.x
+    assert out.feasible and not problem.feasible_many(problem.start()[None])[0]
+    far = x + 2.0 * (x - problem.start())  # x lies between far and the (infeasible) start
+    assert joined_to(problem, np.array([x]), x)[0]
+    assert not joined_to(problem, np.array([problem.start()]), x)[0]
+    through = x + (x - problem.start())  # the segment far -> start passes x and the start
+    assert not joined_to(problem, np.array([far]), problem.start())[0]
+    assert joined_to(problem, np.zeros((0, problem.n_vars)), x).shape == (0,)
+    ok = problem.feasible_many(np.array([through]))[0]
+    assert joined_to(problem, np.array([through]), x, points=2)[0] == ok
 
 
 def test_feasible_start_and_starts_zero_skip_the_stage():
@@ -604,7 +627,7 @@ def test_search_options_on_the_command_line_and_in_the_file(runner, tmp_path):
         "candidates": 64,
         "seed": 3,
     }
-    assert 1 < doc["starts"] <= 3 and doc["verdict"] == "feasible"
+    assert 1 < doc["starts"] + len(doc["search"]["dropped"]) <= 3 and doc["verdict"] == "feasible"
     text = CELL3.read_text(encoding="utf-8").replace("  solver: slsqp\n", "  solver: slsqp\n  search: {starts: 0}\n")
     path = tmp_path / "cell.yaml"
     path.write_text(text, encoding="utf-8")
@@ -616,7 +639,7 @@ def test_search_options_on_the_command_line_and_in_the_file(runner, tmp_path):
 def test_workers_give_the_same_runs_as_one_process():
     """``workers: 2`` runs the starts in a spawned pool: the same bytes as one process (the
     chosen layout and every run's record but its seconds)."""
-    cell = load_cell(CELL3)
+    cell = _cell(STAIRS)  # the run from the start frames fails: every start is run
     _, one = _run(cell, budget=SearchSpec(starts=3, candidates=256, seed=1, workers=1))
     _, two = _run(cell, budget=SearchSpec(starts=3, candidates=256, seed=1, workers=2))
     assert one.result.starts == two.result.starts > 2  # the pool ran (more than one start)

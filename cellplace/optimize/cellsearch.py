@@ -14,7 +14,10 @@ counterpart of :func:`cellplace.optimize.multistart.optimize_global`:
    the robot's reach shell, as :func:`cellplace.search.candidate_design` does),
    :func:`score_cells` (exact, every station's poses in its own configuration, vectorised
    over candidates x poses), the best distinct starts (:func:`cellplace.search.select_starts`),
-   a compass-search polish (:func:`cellplace.search.polish`) and the local method from each;
+   a compass-search polish (:func:`cellplace.search.polish`) and the local method from each
+   (``nearest`` with a feasible run from the start frames: a start :func:`joined_to` that
+   run's result by a feasible segment is dropped -- a heuristic "same basin" test, listed in
+   the record's ``dropped``; decided against run 0 only, so the same for any workers);
 3. the best verified result by :func:`~cellplace.optimize.multistart.rank` (feasible first,
    then the objective, then the worst margin, then the earlier start);
 4. no start feasible: :func:`prove_cell` tries to prove that no layout the variables and
@@ -88,6 +91,7 @@ __all__ = [
     "POLISH_POSES",
     "cell_design",
     "cell_starts",
+    "joined_to",
     "optimize_cell_global",
     "prove_cell",
     "score_cells",
@@ -103,6 +107,9 @@ BLOCK_POSES = 8192
 #: ``configuration: auto``: combinations (best screened first) that get the global stage; further
 #: ones only while none of those searched is feasible
 AUTO_SEARCHED = 1
+#: layouts checked along the segment from a start to the result of the run from the start
+#: frames (:func:`joined_to`)
+SEGMENT_POINTS = 33
 
 
 # ----------------------------------------------------------------------------------------
@@ -415,6 +422,21 @@ def cell_starts(problem, budget: SearchSpec, screen_poses=SCREEN_POSES, polish_p
     return starts[keep], scores[keep]
 
 
+def joined_to(problem, X, x, points=SEGMENT_POINTS) -> np.ndarray:
+    """``(S,)`` bool: start ``X[i]`` is joined to the layout ``x`` by a straight segment of
+    feasible layouts -- the exact check (the optimiser's margins, every cell constraint) at
+    ``points`` evenly spaced layouts from ``X[i]`` to ``x``, both ends included. A heuristic
+    "same basin" test (:func:`_search` drops such starts): a segment feasible at its samples
+    can still leave the feasible set between them, and a start in the same feasible region
+    could still lead the local method to another local optimum."""
+    X = np.atleast_2d(np.asarray(X, dtype=float))
+    if X.shape[0] == 0:
+        return np.zeros(0, dtype=bool)
+    t = np.linspace(0.0, 1.0, int(points))
+    Y = X[:, None, :] + t[None, :, None] * (np.asarray(x, dtype=float)[None, None, :] - X[:, None, :])
+    return problem.feasible_many(Y.reshape(-1, X.shape[1])).reshape(X.shape[0], -1).all(axis=1)
+
+
 def _skip_reason(first, objective, budget):
     if budget.starts <= 0:
         return "starts: 0 (the local method from the start frames only)"
@@ -450,10 +472,17 @@ def _search(problem, solver, objective, maxiter, progress, budget, first=None):
         first = optimize_cell(problem, solver, objective, maxiter, progress)
     runs, starts, scores = [first], [problem.start()], [None]
     skipped = _skip_reason(first, objective, budget)
-    t_stage = 0.0
+    t_stage, dropped = 0.0, []
     if skipped is None:
         ts = time.perf_counter()
         X, sc = cell_starts(problem, budget)
+        if objective == "nearest" and first.feasible and first.result.tolerant is not False and len(X):
+            joined = joined_to(problem, X, first.result.x)
+            dropped = [
+                {"x": [float(v) for v in X[i]], "score": float(sc[i]), "joined_to_run": 0}
+                for i in np.flatnonzero(joined)
+            ]
+            X, sc = X[~joined], sc[~joined]
         t_stage = time.perf_counter() - ts
         if budget.workers > 1 and len(X) > 1:  # the same runs in spawned processes: the same results
             fn = functools.partial(_local_run, problem, solver, objective, maxiter)
@@ -472,6 +501,7 @@ def _search(problem, solver, objective, maxiter, progress, budget, first=None):
         "workers": int(budget.workers),
         "global_seconds": float(t_stage),
         "skipped": skipped,
+        "dropped": dropped,
         "chosen": int(best_i),
         "variables": list(problem.layout.names),
         "runs": [
