@@ -491,21 +491,31 @@ def test_station_too_wide_for_the_reach_is_proved_in_every_configuration(config)
 
 def test_auto_screens_every_combination_and_searches_the_best():
     """configuration: auto: every combination is screened by its run from the start frames;
-    the global stage runs for the best-ranked one only when that is feasible, and gives the
-    same bytes as searching that combination alone; no screened combination ranks better."""
-    from cellplace.optimize.cellsearch import _search
+    the global stage runs for the best-ranked one only when the others screen worse (here
+    both feasible at the start frames, configuration 0 with the larger margin)."""
+    from cellplace.optimize.multistart import rank
+
+    cell = _cell(NEAR_ONLY.replace("configuration: front-up-noflip", "configuration: auto", 1))
+    _, out = _run(cell, budget=SearchSpec(starts=1, candidates=64))
+    tried = out.choice.tried
+    assert out.feasible and len(tried) >= 2 and len({key for _, _, key in tried}) == len(tried)
+    assert out.result.search["configurations_searched"] == [out.configurations] == [[0]]
+    assert all(rank(out.result) <= key for _, _, key in tried)
+    assert out.result.starts == len(tried)  # one screening run each; the searched one's stage skipped
+
+
+def test_auto_searches_every_combination_tied_at_the_screening():
+    """cell-auto-keepout: both combinations fail from the start frames alike (the screening
+    cannot tell them apart), so both get the global stage and the better searched one is
+    kept (their ``tried`` entries carry the searched results)."""
     from cellplace.optimize.multistart import rank
 
     cell = load_cell(JOBS / "cell-auto-keepout.yaml")
-    budget = SearchSpec(starts=2, candidates=256, seed=0)
-    problem, out = _run(cell, budget=budget)
+    _, out = _run(cell, budget=SearchSpec(starts=1, candidates=128, seed=0))
     tried = out.choice.tried
-    assert out.feasible and len(tried) >= 2
-    assert out.result.search["configurations_searched"] == [out.configurations]
-    assert all(rank(out.result) <= key for _, _, key in tried)
-    alone = _search(problem.with_configurations(out.configurations), "slsqp", "nearest", 200, None, budget)
-    assert alone.result.x.tobytes() == out.result.x.tobytes()
-    assert out.result.starts == len(tried) + alone.result.starts - 1  # one screening run per combination
+    assert len(tried) == 2 and out.feasible and all(f for _, f, _ in tried)  # searched: both feasible
+    assert sorted(map(tuple, out.result.search["configurations_searched"])) == sorted(c for c, _, _ in tried)
+    assert all(rank(out.result) <= key for _, _, key in tried) and tuple(out.configurations) in [c for c, _, _ in tried]
 
 
 def test_auto_searches_every_combination_when_none_is_feasible():

@@ -104,8 +104,8 @@ SCREEN_POSES = 12
 POLISH_POSES = 24
 #: candidate layouts x poses per batched exact transform (bounded memory, ~1 kB per pose)
 BLOCK_POSES = 8192
-#: ``configuration: auto``: combinations (best screened first) that get the global stage; further
-#: ones only while none of those searched is feasible
+#: ``configuration: auto``: combinations (best screened first) that get the global stage, with
+#: those whose screening ties with the best's; further ones only while none searched is feasible
 AUTO_SEARCHED = 1
 #: layouts checked along the segment from a start to the result of the run from the start
 #: frames (:func:`joined_to`)
@@ -430,11 +430,19 @@ def joined_to(problem, X, x, points=SEGMENT_POINTS) -> np.ndarray:
     can still leave the feasible set between them, and a start in the same feasible region
     could still lead the local method to another local optimum."""
     X = np.atleast_2d(np.asarray(X, dtype=float))
-    if X.shape[0] == 0:
-        return np.zeros(0, dtype=bool)
+    alive = np.ones(X.shape[0], dtype=bool)
     t = np.linspace(0.0, 1.0, int(points))
-    Y = X[:, None, :] + t[None, :, None] * (np.asarray(x, dtype=float)[None, None, :] - X[:, None, :])
-    return problem.feasible_many(Y.reshape(-1, X.shape[1])).reshape(X.shape[0], -1).all(axis=1)
+    seen = np.zeros(t.size, dtype=bool)
+    for stride in (8, 2, 1):  # coarse samples first: a broken segment is usually found there
+        take = np.flatnonzero(~seen & (np.arange(t.size) % stride == 0))
+        seen[take] = True
+        idx = np.flatnonzero(alive)
+        if idx.size == 0 or take.size == 0:
+            continue
+        D = np.asarray(x, dtype=float)[None, None, :] - X[idx, None, :]
+        Y = X[idx, None, :] + t[None, take, None] * D
+        alive[idx] = problem.feasible_many(Y.reshape(-1, X.shape[1])).reshape(idx.size, -1).all(axis=1)
+    return alive
 
 
 def _skip_reason(first, objective, budget):
@@ -599,7 +607,8 @@ def _auto_search(problem, auto, solver, objective, maxiter, progress, budget):
     """``configuration: auto``: every combination :func:`optimize_cell_auto` tries is screened
     with the local method from the start frames (run 0 of its search), then the global stage
     (:func:`_search`, reusing that run) for the combinations in screened rank order: the best
-    :data:`AUTO_SEARCHED`, and further ones only while none of those searched is feasible.
+    :data:`AUTO_SEARCHED` and those whose screening ties with the best's (the screening cannot
+    tell them apart), further ones only while none of those searched is feasible.
     Returns ``(best CellResult with its choice, searched combinations, local runs made)``.
 
     The choice's ``tried`` entries of the searched combinations carry their searched results
@@ -619,9 +628,11 @@ def _auto_search(problem, auto, solver, objective, maxiter, progress, budget):
     choice = chosen.choice
     order = sorted(screened.items(), key=lambda kv: (rank(kv[1][1].result), kv[1][2]))
     best, searched, n_runs = None, [], len(screened)
-    finals = {}
+    finals, lead = {}, None
     for n, (key, (p, first, _)) in enumerate(order):
-        if n >= AUTO_SEARCHED and best.feasible:
+        screen_rank = rank(first.result)
+        lead = screen_rank if lead is None else lead
+        if n >= AUTO_SEARCHED and best.feasible and screen_rank > lead:  # ties with the best screened: searched
             break
         out = _search(p, solver, objective, maxiter, progress, budget, first=first)
         out.configurations = list(key)
