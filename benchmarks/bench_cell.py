@@ -9,9 +9,15 @@ is within 1 % of optimize's distance to the start or the budget is spent ("not r
 The sampler gets the easier problem (three variables; the table stays), so its distance
 can only be >= the nearest base-only placement.
 
-Target (issue 11): optimize <= 0.2 s on one core. Prints figures; asserts nothing.
+Target (issue 11): optimize <= 0.2 s on one core. Each timed row gives the wall time and the
+process's CPU time (``time.process_time``: on a shared, loaded machine the wall time grows
+with the load, the CPU time much less; on a quiet machine they agree). ``other cells`` runs
+the two other bundled cells once each (``--no-others`` skips them): the distance, the
+worst margin, the runs made and the starts dropped as joined to the run from the start
+frames (cellplace.optimize.cellsearch.joined_to), and for ``configuration: auto`` the
+combinations searched. Prints figures; asserts nothing.
 
-    python3 benchmarks/bench_cell.py [--budget 200000] [--repeats 5] [--seed 0]
+    python3 benchmarks/bench_cell.py [--budget 200000] [--repeats 5] [--seed 0] [--no-others]
 """
 
 from __future__ import annotations
@@ -26,6 +32,7 @@ import numpy as np  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 JOB = ROOT / "jobs" / "cell-3-stations.yaml"
+OTHERS = ("cell-2-stations-fixed-base.yaml", "cell-auto-keepout.yaml")
 TARGET_S = 0.2
 
 
@@ -36,12 +43,14 @@ def run_optimize(cell, repeats, search=None, tolerance=True):
     from cellplace.cell import check_cell, optimize_cell_job
 
     kw = {"search": search, "tolerance": tolerance}
-    times, out = [], optimize_cell_job(cell, **kw)  # warm-up: imports (scipy) and first-call caches
+    times, cpus, out = [], [], optimize_cell_job(cell, **kw)  # warm-up: imports (scipy) and first-call caches
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         out = optimize_cell_job(cell, **kw)
         times.append(time.perf_counter() - t0)
+        cpus.append(time.process_time() - c0)
     verified = check_cell(cell, out.base2world, out.station2world).feasible
+    run_optimize.cpu = min(cpus)  # the best CPU time of the last call (printed beside the wall time)
     return out, verified, min(times), statistics.median(times)
 
 
@@ -74,6 +83,7 @@ def main():
     parser.add_argument("--budget", type=int, default=200_000, help="base samples for the sampler (default 200000)")
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--no-others", action="store_true", help="skip the two other bundled cells")
     args = parser.parse_args()
 
     from cellplace.cell import cell_problem, load_cell
@@ -84,26 +94,47 @@ def main():
     print(f"variables: {', '.join(problem.layout.names)} ({problem.n_vars}); start feasible: "
           f"{problem.exact(problem.start())[0]}")  # fmt: skip
     out, verified, best_s, med_s = run_optimize(cell, args.repeats)
+    cpu = run_optimize.cpu
     r = out.result
     d = r.distance
+    dropped = len(r.search.get("dropped") or ())
     print(
-        f"optimize   : best {best_s * 1e3:7.1f} ms, median {med_s * 1e3:7.1f} ms (global stage, {r.starts} starts, "
-        f"stage {r.search['global_seconds'] * 1e3:.1f} ms); {r.nit} iterations, {r.nfev} evaluations (the chosen run); "
-        f"distance to the start {d * 1e3:.2f} mm; exact check: "
-        f"{'feasible' if verified else 'NOT feasible'} [{'PASS' if best_s <= TARGET_S else 'MISS'} <= {TARGET_S} s]"
+        f"optimize   : best {best_s * 1e3:7.1f} ms, median {med_s * 1e3:7.1f} ms, CPU {cpu * 1e3:7.1f} ms (global "
+        f"stage, {r.starts} runs, {dropped} starts dropped as joined to run 0, stage {r.search['global_seconds'] * 1e3:.1f} "
+        f"ms); {r.nit} iterations, {r.nfev} evaluations (the chosen run); distance to the start {d * 1e3:.3f} mm; "
+        f"exact check: {'feasible' if verified else 'NOT feasible'} "
+        f"[{'PASS' if best_s <= TARGET_S else 'MISS'} <= {TARGET_S} s wall, {'PASS' if cpu <= TARGET_S else 'MISS'} CPU]"
     )
     lo, lo_ok, lo_best, lo_med = run_optimize(cell, args.repeats, search={"starts": 0})
+    lo_cpu = run_optimize.cpu
     print(
-        f"local only : best {lo_best * 1e3:7.1f} ms, median {lo_med * 1e3:7.1f} ms (--starts 0: from the start "
-        f"frames alone); distance to the start {lo.result.distance * 1e3:.2f} mm; exact check: "
-        f"{'feasible' if lo_ok else 'NOT feasible'}; the global stage costs {best_s / lo_best:.1f}x its time"
+        f"local only : best {lo_best * 1e3:7.1f} ms, median {lo_med * 1e3:7.1f} ms, CPU {lo_cpu * 1e3:7.1f} ms "
+        f"(--starts 0: from the start frames alone); distance to the start {lo.result.distance * 1e3:.3f} mm; exact "
+        f"check: {'feasible' if lo_ok else 'NOT feasible'}; the global stage costs {best_s / lo_best:.1f}x its time "
+        f"({cpu / lo_cpu:.1f}x CPU)"
     )
     g_best = run_optimize(cell, args.repeats, tolerance=False)[2]
+    g_cpu = run_optimize.cpu
     l_best = run_optimize(cell, args.repeats, search={"starts": 0}, tolerance=False)[2]
+    l_cpu = run_optimize.cpu
     print(
-        f"no tol.    : best {g_best * 1e3:7.1f} ms with the global stage, {l_best * 1e3:7.1f} ms local only "
-        f"({g_best / l_best:.1f}x), without the per-station tolerance report (both rows above include it)"
+        f"no tol.    : best {g_best * 1e3:7.1f} ms (CPU {g_cpu * 1e3:.1f}) with the global stage, {l_best * 1e3:7.1f} "
+        f"ms (CPU {l_cpu * 1e3:.1f}) local only ({g_best / l_best:.1f}x), without the per-station tolerance report "
+        f"(both rows above include it)"
     )
+    if not args.no_others:
+        for name in OTHERS:
+            other = load_cell(ROOT / "jobs" / name)
+            o, o_ok, o_best, _ = run_optimize(other, 1)
+            orr = o.result
+            searched = orr.search.get("configurations_searched")
+            extra = "" if searched is None else f", combinations searched {searched} of {len(o.choice.tried)}"
+            print(
+                f"other cell : {name}: {o_best:6.2f} s (CPU {run_optimize.cpu:.2f} s), distance "
+                f"{orr.distance * 1e3:.3f} mm, worst margin {np.degrees(orr.min_margin):.4f} deg, "
+                f"{'feasible' if o_ok else 'NOT feasible'}, {orr.starts} runs, "
+                f"{len(orr.search.get('dropped') or ())} starts dropped{extra}"
+            )
     goal = 1.01 * d
     best, used, secs, reached = run_sampling(cell, problem, goal, args.budget, args.seed)
     rate = used / secs if secs > 0 else float("inf")
