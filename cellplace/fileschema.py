@@ -298,10 +298,8 @@ CELL = _object(
                     )
                 },
                 "station_gap": _number(minimum=0, description="every two stations' footprints at least this far apart"),
-                # the global stage's budget; no workers: a cell's starts run in one process
-                "search": _object(
-                    {k: v for k, v in OPTIMIZE["properties"]["search"]["properties"].items() if k != "workers"}
-                ),
+                # the global stage's budget, as a job's (workers: the starts on a process pool)
+                "search": _object(dict(OPTIMIZE["properties"]["search"]["properties"])),
             }
         ),
         "order": {"type": "array", "items": {"type": "string"}, "uniqueItems": True},
