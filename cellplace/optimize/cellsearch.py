@@ -109,7 +109,7 @@ BLOCK_POSES = 8192
 AUTO_SEARCHED = 1
 #: layouts checked along the segment from a start to the result of the run from the start
 #: frames (:func:`joined_to`)
-SEGMENT_POINTS = 33
+SEGMENT_POINTS = 17
 
 
 # ----------------------------------------------------------------------------------------
@@ -433,7 +433,7 @@ def joined_to(problem, X, x, points=SEGMENT_POINTS) -> np.ndarray:
     alive = np.ones(X.shape[0], dtype=bool)
     t = np.linspace(0.0, 1.0, int(points))
     seen = np.zeros(t.size, dtype=bool)
-    for stride in (8, 2, 1):  # coarse samples first: a broken segment is usually found there
+    for stride in (4, 2, 1):  # coarse samples first: a broken segment is usually found there
         take = np.flatnonzero(~seen & (np.arange(t.size) % stride == 0))
         seen[take] = True
         idx = np.flatnonzero(alive)
