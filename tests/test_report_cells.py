@@ -106,7 +106,11 @@ def test_report_md_stations_match_result_yaml_and_the_csv(three):
     assert optimum == pytest.approx([*doc["base"]["frame"]["xyz"], *doc["base"]["frame"]["abc"]], abs=5e-4)
     assert _numbers(base.split("- start: ")[1].splitlines()[0]) == [0.0] * 6
     solver = dict((r[0], r[1]) for r in _table(text, "Solver"))
-    assert solver["verdict"] == f"feasible ({doc['starts']} starts)" and solver["feasible (exact check)"] == "yes"
+    n = doc["starts"]  # 1 when every global start is joined to the run from the start frames (cellsearch)
+    assert (
+        solver["verdict"] == f"feasible ({n} start{'s' if n != 1 else ''})"
+        and solver["feasible (exact check)"] == "yes"
+    )
     assert solver["distance to the start"].startswith(f"{doc['distance_to_initial_mm']:.3f} mm")
     overall = min(min(v) for v in margins.values())
     assert _numbers(solver["worst joint margin"])[0] == pytest.approx(overall, abs=5e-4)

@@ -26,9 +26,9 @@ counterpart of :func:`cellplace.optimize.multistart.optimize_global`:
 
 ``configuration: auto`` (:func:`~cellplace.optimize.cell.optimize_cell_auto`): every
 combination of configurations tried gets step 1 (the screening: its rank decides the
-order); steps 2-3 run for the best :data:`AUTO_SEARCHED` combination(s), then for the next
-ones only while none searched is feasible (:func:`_auto_search`; the record's
-``configurations_searched``); the proof must hold for every configuration an auto station
+order); steps 2-3 run for the best :data:`AUTO_SEARCHED` combination(s) and those whose
+screening ties with the best's, then for the next ones only while none searched is feasible
+(:func:`_auto_search`; the record's ``configurations_searched``); the proof must hold for every configuration an auto station
 may take (all eight).
 
 The score of a candidate layout (m^2 + rad^2, 0 = every pose reachable, within the joint
