@@ -28,6 +28,7 @@ from cellplace.optimize.cellsearch import (
     _slack_penalty,
     cell_design,
     cell_starts,
+    joined_to,
     optimize_cell_global,
     prove_cell,
     score_cells,
@@ -407,7 +408,29 @@ def test_bundled_cells_are_no_worse_than_the_local_method(name):
     _, out = _run(cell)
     assert out.feasible and local.feasible
     assert out.result.distance <= local.result.distance + 1e-6  # rank() compares distances to 1 um
-    assert out.result.starts > 1 and out.result.search["skipped"] is None
+    rec = out.result.search
+    assert rec["skipped"] is None and out.result.starts + len(rec["dropped"]) > 1  # the stage ran
+    assert rec["runs"][0]["distance"] == local.result.distance  # run 0 is the local method's run
+    for d in rec["dropped"]:  # a dropped start: joined to run 0's result by feasible layouts
+        assert d["joined_to_run"] == 0 and joined_to(problem, np.array([d["x"]]), local.result.x)[0]
+
+
+def test_joined_to_checks_the_whole_segment():
+    """A start is joined to a layout only if every sampled layout between them passes the
+    exact check: a segment through the infeasible start frames is not; a feasible layout is
+    joined to itself; the samples' count is what the check sees."""
+    problem = cell_problem_of(load_cell(CELL3))
+    out = optimize_cell(problem)
+    x = out.result.x
+    assert out.feasible and not problem.feasible_many(problem.start()[None])[0]
+    far = x + 2.0 * (x - problem.start())  # x lies between far and the (infeasible) start
+    assert joined_to(problem, np.array([x]), x)[0]
+    assert not joined_to(problem, np.array([problem.start()]), x)[0]
+    through = x + (x - problem.start())  # the segment far -> start passes x and the start
+    assert not joined_to(problem, np.array([far]), problem.start())[0]
+    assert joined_to(problem, np.zeros((0, problem.n_vars)), x).shape == (0,)
+    ok = problem.feasible_many(np.array([through]))[0]
+    assert joined_to(problem, np.array([through]), x, points=2)[0] == ok
 
 
 def test_feasible_start_and_starts_zero_skip_the_stage():
@@ -464,6 +487,49 @@ def test_station_too_wide_for_the_reach_is_proved_in_every_configuration(config)
     for c in [0] if config != "auto" else range(8):
         p = problem.with_configurations([0, c])
         assert _any_feasible(p, _box_samples(p, 8000, seed=c)) == (False, 0)
+
+
+def test_auto_screens_every_combination_and_searches_the_best():
+    """configuration: auto: every combination is screened by its run from the start frames;
+    the global stage runs for the best-ranked one only when the others screen worse (here
+    both feasible at the start frames, configuration 0 with the larger margin)."""
+    from cellplace.optimize.multistart import rank
+
+    cell = _cell(NEAR_ONLY.replace("configuration: front-up-noflip", "configuration: auto", 1))
+    _, out = _run(cell, budget=SearchSpec(starts=1, candidates=64))
+    tried = out.choice.tried
+    assert out.feasible and len(tried) >= 2 and len({key for _, _, key in tried}) == len(tried)
+    assert out.result.search["configurations_searched"] == [out.configurations] == [[0]]
+    assert all(rank(out.result) <= key for _, _, key in tried)
+    assert out.result.starts == len(tried)  # one screening run each; the searched one's stage skipped
+
+
+def test_auto_searches_every_combination_tied_at_the_screening():
+    """cell-auto-keepout: both combinations fail from the start frames alike (the screening
+    cannot tell them apart), so both get the global stage and the better searched one is
+    kept (their ``tried`` entries carry the searched results)."""
+    from cellplace.optimize.multistart import rank
+
+    cell = load_cell(JOBS / "cell-auto-keepout.yaml")
+    _, out = _run(cell, budget=SearchSpec(starts=1, candidates=128, seed=0))
+    tried = out.choice.tried
+    assert len(tried) == 2 and out.feasible and all(f for _, f, _ in tried)  # searched: both feasible
+    assert sorted(map(tuple, out.result.search["configurations_searched"])) == sorted(c for c, _, _ in tried)
+    assert all(rank(out.result) <= key for _, _, key in tried) and tuple(out.configurations) in [c for c, _, _ in tried]
+
+
+def test_auto_searches_every_combination_when_none_is_feasible():
+    """The two trays too far apart, one of them auto (two plausible configurations): no
+    combination's search finds a layout, so each got the global stage before the proof."""
+    text = APART.replace(
+        "    configuration: front-up-noflip\n    frame: {xyz: [800, 0, 0]}",
+        "    configuration: auto\n    frame: {xyz: [800, 0, 0]}",
+    )
+    _, out = _run(_cell(text), budget=SearchSpec(starts=1, candidates=64))
+    searched = out.result.search["configurations_searched"]
+    tried = [c for c, _, _ in out.choice.tried]
+    assert not out.feasible and out.result.verdict == "proved_infeasible" and len(tried) >= 2
+    assert sorted(map(tuple, searched)) == sorted(tried) and out.result.starts == 2 * len(tried)
 
 
 def test_fixed_base_branch_and_bound_proof_agrees_with_sampling():
@@ -571,7 +637,7 @@ def test_search_options_on_the_command_line_and_in_the_file(runner, tmp_path):
         "candidates": 64,
         "seed": 3,
     }
-    assert 1 < doc["starts"] <= 3 and doc["verdict"] == "feasible"
+    assert 1 < doc["starts"] + len(doc["search"]["dropped"]) <= 3 and doc["verdict"] == "feasible"
     text = CELL3.read_text(encoding="utf-8").replace("  solver: slsqp\n", "  solver: slsqp\n  search: {starts: 0}\n")
     path = tmp_path / "cell.yaml"
     path.write_text(text, encoding="utf-8")
@@ -580,18 +646,41 @@ def test_search_options_on_the_command_line_and_in_the_file(runner, tmp_path):
     assert "timing" not in doc
 
 
-def test_workers_refused_for_a_cell_in_the_file_and_on_the_command_line(runner, tmp_path):
+def test_workers_give_the_same_runs_as_one_process():
+    """``workers: 2`` runs the starts in a spawned pool: the same bytes as one process (the
+    chosen layout and every run's record but its seconds)."""
+    cell = _cell(STAIRS)  # the run from the start frames fails: every start is run
+    _, one = _run(cell, budget=SearchSpec(starts=3, candidates=256, seed=1, workers=1))
+    _, two = _run(cell, budget=SearchSpec(starts=3, candidates=256, seed=1, workers=2))
+    assert one.result.starts == two.result.starts > 2  # the pool ran (more than one start)
+    assert one.result.x.tobytes() == two.result.x.tobytes()
+    drop = ("seconds",)
+    r1 = [{k: v for k, v in r.items() if k not in drop} for r in one.result.search["runs"]]
+    r2 = [{k: v for k, v in r.items() if k not in drop} for r in two.result.search["runs"]]
+    assert r1 == r2 and (one.result.search["workers"], two.result.search["workers"]) == (1, 2)
+
+
+def test_workers_taken_in_the_file_and_on_the_command_line(runner, tmp_path):
     text = CELL3.read_text(encoding="utf-8").replace(
-        "  solver: slsqp\n", "  solver: slsqp\n  search: {starts: 2, workers: 2}\n"
+        "  solver: slsqp\n", "  solver: slsqp\n  search: {starts: 2, candidates: 128, workers: 2}\n"
     )
     path = tmp_path / "cell.yaml"
     path.write_text(text, encoding="utf-8")
-    res = runner.invoke(cli, ["optimize", str(path)])
+    res = runner.invoke(cli, ["optimize", str(path), "--json", "--no-timing"])
+    assert res.exit_code == 0, res.output
+    doc = json.loads(res.stdout)
+    assert doc["search"]["workers"] == 2 and doc["verdict"] == "feasible"
+    res1 = runner.invoke(cli, ["optimize", str(path), "--json", "--no-timing", "--workers", "1"])
+    doc1 = json.loads(res1.stdout)
+    assert doc1["search"]["workers"] == 1
+    assert doc1["search"]["runs"] == doc["search"]["runs"]
+    assert (doc1["base"], doc1["stations"]) == (doc["base"], doc["stations"])
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(text.replace("workers: 2", "workers: 0"), encoding="utf-8")
+    res = runner.invoke(cli, ["optimize", str(bad)])
     assert res.exit_code == 2
     (line,) = res.stderr.strip().splitlines()
-    assert line.startswith(f"Error: {path}:") and "optimize.search.workers" in line and "one process" in line
-    res = runner.invoke(cli, ["optimize", str(CELL3), "--workers", "2"])
-    assert res.exit_code == 2 and "--workers is not for a cell job" in res.stderr
+    assert line.startswith(f"Error: {bad}:") and "search.workers" in line
 
 
 def test_same_bytes_with_one_and_two_blas_threads():

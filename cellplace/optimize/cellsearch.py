@@ -14,7 +14,10 @@ counterpart of :func:`cellplace.optimize.multistart.optimize_global`:
    the robot's reach shell, as :func:`cellplace.search.candidate_design` does),
    :func:`score_cells` (exact, every station's poses in its own configuration, vectorised
    over candidates x poses), the best distinct starts (:func:`cellplace.search.select_starts`),
-   a compass-search polish (:func:`cellplace.search.polish`) and the local method from each;
+   a compass-search polish (:func:`cellplace.search.polish`) and the local method from each
+   (``nearest`` with a feasible run from the start frames: a start :func:`joined_to` that
+   run's result by a feasible segment is dropped -- a heuristic "same basin" test, listed in
+   the record's ``dropped``; decided against run 0 only, so the same for any workers);
 3. the best verified result by :func:`~cellplace.optimize.multistart.rank` (feasible first,
    then the objective, then the worst margin, then the earlier start);
 4. no start feasible: :func:`prove_cell` tries to prove that no layout the variables and
@@ -22,8 +25,11 @@ counterpart of :func:`cellplace.optimize.multistart.optimize_global`:
    verdict is ``not_found`` ("no feasible frame found from N starts": proves nothing).
 
 ``configuration: auto`` (:func:`~cellplace.optimize.cell.optimize_cell_auto`): every
-combination of configurations tried gets steps 1-3; the proof must hold for every
-configuration an auto station may take (all eight).
+combination of configurations tried gets step 1 (the screening: its rank decides the
+order); steps 2-3 run for the best :data:`AUTO_SEARCHED` combination(s) and those whose
+screening ties with the best's, then for the next ones only while none searched is feasible
+(:func:`_auto_search`; the record's ``configurations_searched``); the proof must hold for every configuration an auto station
+may take (all eight).
 
 The score of a candidate layout (m^2 + rad^2, 0 = every pose reachable, within the joint
 limits less the margins and every cell constraint kept)::
@@ -35,7 +41,9 @@ and the slacks of :meth:`~cellplace.optimize.keepout.StationLimits.exact` (table
 floor, design keys, station gap). Every reduction that decides a result is a sum along one
 candidate's poses, so a score does not depend on how candidates are blocked; the whole call
 runs on one BLAS thread (:func:`~cellplace.optimize.threads.one_blas_thread`), so the result
-is the same for any BLAS thread count. The starts run in this process (no pool for cells).
+is the same for any BLAS thread count. The starts' local runs run in this process or, with
+``budget.workers > 1``, in a spawned process pool (:func:`cellplace.search.map_starts`, each
+run on one BLAS thread): the same bytes for any number of workers.
 
 Proofs (:func:`prove_cell`, sound: only necessary conditions of the exact check, with the
 rounding the certificates concede, :mod:`cellplace.certificates`):
@@ -62,6 +70,7 @@ SI units (m, rad); no I/O.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import time
 
@@ -76,11 +85,13 @@ from .multistart import PROOF_CELLS, SAME_START, rank
 from .threads import one_blas_thread
 
 __all__ = [
+    "AUTO_SEARCHED",
     "CellCertificate",
     "SCREEN_POSES",
     "POLISH_POSES",
     "cell_design",
     "cell_starts",
+    "joined_to",
     "optimize_cell_global",
     "prove_cell",
     "score_cells",
@@ -93,6 +104,12 @@ SCREEN_POSES = 12
 POLISH_POSES = 24
 #: candidate layouts x poses per batched exact transform (bounded memory, ~1 kB per pose)
 BLOCK_POSES = 8192
+#: ``configuration: auto``: combinations (best screened first) that get the global stage, with
+#: those whose screening ties with the best's; further ones only while none searched is feasible
+AUTO_SEARCHED = 1
+#: layouts checked along the segment from a start to the result of the run from the start
+#: frames (:func:`joined_to`)
+SEGMENT_POINTS = 17
 
 
 # ----------------------------------------------------------------------------------------
@@ -405,6 +422,29 @@ def cell_starts(problem, budget: SearchSpec, screen_poses=SCREEN_POSES, polish_p
     return starts[keep], scores[keep]
 
 
+def joined_to(problem, X, x, points=SEGMENT_POINTS) -> np.ndarray:
+    """``(S,)`` bool: start ``X[i]`` is joined to the layout ``x`` by a straight segment of
+    feasible layouts -- the exact check (the optimiser's margins, every cell constraint) at
+    ``points`` evenly spaced layouts from ``X[i]`` to ``x``, both ends included. A heuristic
+    "same basin" test (:func:`_search` drops such starts): a segment feasible at its samples
+    can still leave the feasible set between them, and a start in the same feasible region
+    could still lead the local method to another local optimum."""
+    X = np.atleast_2d(np.asarray(X, dtype=float))
+    alive = np.ones(X.shape[0], dtype=bool)
+    t = np.linspace(0.0, 1.0, int(points))
+    seen = np.zeros(t.size, dtype=bool)
+    for stride in (4, 2, 1):  # coarse samples first: a broken segment is usually found there
+        take = np.flatnonzero(~seen & (np.arange(t.size) % stride == 0))
+        seen[take] = True
+        idx = np.flatnonzero(alive)
+        if idx.size == 0 or take.size == 0:
+            continue
+        D = np.asarray(x, dtype=float)[None, None, :] - X[idx, None, :]
+        Y = X[idx, None, :] + t[None, take, None] * D
+        alive[idx] = problem.feasible_many(Y.reshape(-1, X.shape[1])).reshape(idx.size, -1).all(axis=1)
+    return alive
+
+
 def _skip_reason(first, objective, budget):
     if budget.starts <= 0:
         return "starts: 0 (the local method from the start frames only)"
@@ -422,20 +462,42 @@ def _labelled(progress, i, n):
     return lambda phase, it, val: progress(f"start {i}/{n} {phase}", it, val)
 
 
-def _search(problem, solver, objective, maxiter, progress, budget):
+def _local_run(problem, solver, objective, maxiter, x0):
+    """One local run from ``x0`` (module level: picklable for the spawned process pool), on
+    one BLAS thread as in this process (the design and tolerance stages run outside
+    :func:`~cellplace.optimize.core.optimize`'s own limit)."""
+    with one_blas_thread():
+        return optimize_cell(problem, solver, objective, maxiter, None, x0=x0)
+
+
+def _search(problem, solver, objective, maxiter, progress, budget, first=None):
     """Steps 1-3 of the module docstring for one combination of configurations -> the best
-    :class:`CellResult`, its ``result`` carrying ``starts`` and the ``search`` record."""
+    :class:`CellResult`, its ``result`` carrying ``starts`` and the ``search`` record.
+    ``first``: the local method's result from the start frames if already run (the
+    screening of ``configuration: auto``), else it is run here."""
     t0 = time.perf_counter()
-    first = optimize_cell(problem, solver, objective, maxiter, progress)
+    if first is None:
+        first = optimize_cell(problem, solver, objective, maxiter, progress)
     runs, starts, scores = [first], [problem.start()], [None]
     skipped = _skip_reason(first, objective, budget)
-    t_stage = 0.0
+    t_stage, dropped = 0.0, []
     if skipped is None:
         ts = time.perf_counter()
         X, sc = cell_starts(problem, budget)
+        if objective == "nearest" and first.feasible and first.result.tolerant is not False and len(X):
+            joined = joined_to(problem, X, first.result.x)
+            dropped = [
+                {"x": [float(v) for v in X[i]], "score": float(sc[i]), "joined_to_run": 0}
+                for i in np.flatnonzero(joined)
+            ]
+            X, sc = X[~joined], sc[~joined]
         t_stage = time.perf_counter() - ts
-        for i, x in enumerate(X, start=1):
-            runs.append(optimize_cell(problem, solver, objective, maxiter, _labelled(progress, i, len(X)), x0=x))
+        if budget.workers > 1 and len(X) > 1:  # the same runs in spawned processes: the same results
+            fn = functools.partial(_local_run, problem, solver, objective, maxiter)
+            runs += gs.map_starts(fn, list(X), workers=budget.workers)
+        else:
+            for i, x in enumerate(X, start=1):
+                runs.append(optimize_cell(problem, solver, objective, maxiter, _labelled(progress, i, len(X)), x0=x))
         starts += list(X)
         scores += [float(s) for s in sc]
     best_i = min(range(len(runs)), key=lambda i: (rank(runs[i].result), i))
@@ -444,9 +506,10 @@ def _search(problem, solver, objective, maxiter, progress, budget):
         "candidates": int(budget.candidates),
         "starts_requested": int(budget.starts),
         "seed": int(budget.seed),
-        "workers": 1,
+        "workers": int(budget.workers),
         "global_seconds": float(t_stage),
         "skipped": skipped,
+        "dropped": dropped,
         "chosen": int(best_i),
         "variables": list(problem.layout.names),
         "runs": [
@@ -491,9 +554,10 @@ def optimize_cell_global(
 ) -> CellResult:
     """The cell's local method from the start frames and from the global stage's starts; the
     best verified result (module docstring). ``budget`` a :class:`cellplace.job.SearchSpec`
-    (default 4 starts, 2048 candidates, seed 0; ``workers`` is not used: the starts run in
-    this process); ``auto`` per station (stacking order) whether its configuration is chosen
-    (:func:`~cellplace.optimize.cell.optimize_cell_auto`, every combination searched);
+    (default 4 starts, 2048 candidates, seed 0, one worker: ``workers > 1`` runs the starts
+    in a spawned process pool, the same results); ``auto`` per station (stacking order)
+    whether its configuration is chosen (:func:`~cellplace.optimize.cell.optimize_cell_auto`,
+    every combination screened, the best searched: :func:`_auto_search`);
     ``labels`` per station its poses' names for the proof's text.
 
     The returned :class:`CellResult`'s ``result`` has ``starts`` (local runs made, over every
@@ -506,17 +570,16 @@ def optimize_cell_global(
     with one_blas_thread():  # (its first use imports scipy: before the clock starts)
         t0 = time.perf_counter()
         total = [0]
-
-        def local(p, solver_, objective_, maxiter_, progress_):
-            out = _search(p, solver_, objective_, maxiter_, progress_, budget)
-            total[0] += out.result.starts
-            return out
-
+        searched = None
         if auto is not None and any(auto):
-            best = optimize_cell_auto(problem, auto, solver, objective, maxiter, progress, local=local)
+            best, searched, n_runs = _auto_search(problem, auto, solver, objective, maxiter, progress, budget)
+            total[0] += n_runs
         else:
-            best = local(problem, solver, objective, maxiter, progress)
+            best = _search(problem, solver, objective, maxiter, progress, budget)
+            total[0] += best.result.starts
         record = dict(best.result.search)
+        if searched is not None:
+            record["configurations_searched"] = searched
         verdict, proof = ("feasible", None) if best.feasible else ("not_found", None)
         if not best.feasible:
             tp = time.perf_counter()
@@ -538,6 +601,52 @@ def optimize_cell_global(
             search=record,
         )
     return best
+
+
+def _auto_search(problem, auto, solver, objective, maxiter, progress, budget):
+    """``configuration: auto``: every combination :func:`optimize_cell_auto` tries is screened
+    with the local method from the start frames (run 0 of its search), then the global stage
+    (:func:`_search`, reusing that run) for the combinations in screened rank order: the best
+    :data:`AUTO_SEARCHED` and those whose screening ties with the best's (the screening cannot
+    tell them apart), further ones only while none of those searched is feasible.
+    Returns ``(best CellResult with its choice, searched combinations, local runs made)``.
+
+    The choice's ``tried`` entries of the searched combinations carry their searched results
+    (feasible, rank); the others their screening's. The best searched result ranks no worse
+    than its own screening run, so no worse than any combination not searched (screened
+    after it); a better optimum of a combination not searched can be missed (the price of
+    not searching every one)."""
+    screened = {}  # configurations -> (problem, local result, order)
+
+    def screen(p, solver_, objective_, maxiter_, progress_):
+        out = optimize_cell(p, solver_, objective_, maxiter_, progress_)
+        key = tuple(int(st.configuration) for st in p.stations)
+        screened.setdefault(key, (p, out, len(screened)))
+        return out
+
+    chosen = optimize_cell_auto(problem, auto, solver, objective, maxiter, progress, local=screen)
+    choice = chosen.choice
+    order = sorted(screened.items(), key=lambda kv: (rank(kv[1][1].result), kv[1][2]))
+    best, searched, n_runs = None, [], len(screened)
+    finals, lead = {}, None
+    for n, (key, (p, first, _)) in enumerate(order):
+        screen_rank = rank(first.result)
+        lead = screen_rank if lead is None else lead
+        if n >= AUTO_SEARCHED and best.feasible and screen_rank > lead:  # ties with the best screened: searched
+            break
+        out = _search(p, solver, objective, maxiter, progress, budget, first=first)
+        out.configurations = list(key)
+        n_runs += out.result.starts - 1
+        searched.append(list(key))
+        finals[key] = out
+        if best is None or rank(out.result) < rank(best.result):
+            best = out
+    tried = []
+    for configs, feasible, key_rank in choice.tried:
+        f = finals.get(tuple(configs))
+        tried.append((configs, feasible, key_rank) if f is None else (configs, bool(f.feasible), rank(f.result)))
+    best.choice = dataclasses.replace(choice, tried=tried)
+    return best, searched, n_runs
 
 
 # ----------------------------------------------------------------------------------------
