@@ -113,3 +113,57 @@ def test_segment_batches_give_the_one_at_a_time_answer(name, monkeypatch):
     for (x1, f1), (x2, f2) in zip(*found):
         assert f1 == f2 and np.array_equal(x1, x2)
     assert any(f for _, f in found[0])
+
+
+@pytest.mark.parametrize(
+    "name", ["tray-7x9-kr6-edge", "paper-5x6", "staircase-puma560", "pallet-8x10-m20ia-behind", "cell-3-stations"]
+)
+def test_jacobian_of_the_screened_rows_is_the_same_bits(name):
+    """continuity_rows(..., rows=) computes only the selected rows' Jacobian: the same bits as
+    the full Jacobian's rows (every block: chart, travel, wrist, a cell's transfer rows), in the
+    order asked, at seeded random points and row sets, with the epigraph column too."""
+    from cellplace.optimize.continuity import continuity_rows
+
+    if name.startswith("cell-"):
+        from cellplace.cell import cell_problem, load_cell
+
+        problem = cell_problem(load_cell(JOBS / f"{name}.yaml"))
+    else:
+        problem = problem_from_job(load_job(JOBS / f"{name}.yaml"))
+    rng = np.random.default_rng(3)
+    con = MotionContinuity()
+    seen_transfers = False
+    for x in _points(problem, n=3, seed=5):
+        res = problem.evaluate(x)[0]
+        g, J = continuity_rows(problem, res)
+        assert isinstance(J, np.ndarray) and J.shape == (g.size, problem.n_vars) and np.abs(J).max() > 0
+        for rows in (
+            np.arange(g.size),
+            np.sort(rng.choice(g.size, size=max(1, g.size // 7), replace=False)),
+            rng.permutation(g.size)[:5],
+            np.zeros(0, dtype=int),
+            np.flatnonzero(g < 0.5),
+        ):
+            g2, J2 = continuity_rows(problem, res, rows=rows)
+            assert np.array_equal(g, g2)
+            assert J2.shape == (rows.size, problem.n_vars) and np.array_equal(J[rows], J2)
+            xt = np.concatenate([x, [0.1]])
+            _, Jt = con.values(problem, res, xt, epigraph=True, rows=rows)
+            assert np.array_equal(Jt[:, :-1], J[rows]) and np.all(Jt[:, -1] == 0.0)
+        seen_transfers |= problem.motion.transfers is not None and problem.motion.transfers.size > 0
+    assert seen_transfers == name.startswith("cell-")
+
+
+@pytest.mark.parametrize("name", ["tray-7x9-kr6-edge", "paper-5x6"])
+def test_screened_rows_jacobian_leaves_the_optimum_unchanged(name, monkeypatch):
+    """The whole job (C0 and the global stage's starts) with the screened rows' Jacobian and
+    with the full Jacobian's rows: the same runs, iterations and frame (bits)."""
+    from cellplace.optimize import optimize_job
+
+    job = load_job(JOBS / f"{name}.yaml")
+    fast = optimize_job(job, report_tolerance=False)
+    monkeypatch.setattr(MotionContinuity, "rows_jacobian", False)
+    full = optimize_job(job, report_tolerance=False)
+    assert np.array_equal(fast.x, full.x) and fast.distance == full.distance
+    assert [r["nit"] for r in fast.search["runs"]] == [r["nit"] for r in full.search["runs"]]
+    assert [r["distance"] for r in fast.search["runs"]] == [r["distance"] for r in full.search["runs"]]

@@ -38,8 +38,12 @@ class _Family:
     keeps SLSQP's QP and trust-constr's slack variables small for thousands of poses.
     """
 
-    def __init__(self, evaluate, threshold, keep=16, evaluate_g=None):
+    def __init__(self, evaluate, threshold, keep=16, evaluate_g=None, evaluate_rows=None):
         self.evaluate = evaluate
+        #: ``evaluate_rows(x, rows) -> J[rows]``: the Jacobian of the screened rows only (the same
+        #: bits as the full one's rows), or None
+        self.evaluate_rows = evaluate_rows
+        self._jmemo = (None, None)
         self.threshold = threshold
         self.keep = keep
         self._memo = (None, None)
@@ -81,7 +85,12 @@ class _Family:
         return self.g(x)[self.rows]
 
     def jac(self, x):
-        return self.values(x)[1][self.rows]
+        if self.evaluate_rows is None:
+            return self.values(x)[1][self.rows]
+        key = (np.asarray(x, dtype=float).tobytes(), self.rows.tobytes())
+        if self._jmemo[0] != key:
+            self._jmemo = (key, self.evaluate_rows(x, self.rows))
+        return self._jmemo[1]
 
     def worst(self, x):
         g = self.g(x)
@@ -92,6 +101,8 @@ class _Constraint:
     screen: float = np.inf
     #: ``values(..., derivatives=False)`` gives ``(g, None)``, g the same bits as with the Jacobian
     lazy = False
+    #: ``values(..., rows=)`` gives ``(g, J[rows])`` (the same bits), computing only those rows
+    rows_jacobian = False
 
     def values(self, problem, res, x, epigraph=False):
         raise NotImplementedError
@@ -100,13 +111,28 @@ class _Constraint:
         """The screened family for the solvers; ``cache.get(x)`` gives the poses' BranchResult
         (``cache.get(x, derivatives=False)`` without derivatives, for the values alone, where
         the constraint is ``lazy`` and the cache too: phases._Cache)."""
-        g_only = None
+        g_only = rows_only = None
         if self.lazy and getattr(cache, "lazy", False):
 
             def g_only(xx):
                 return self.values(problem, cache.get(xx, derivatives=False), xx, epigraph, derivatives=False)[0]
 
-        return _Family(lambda xx: self.values(problem, cache.get(xx), xx, epigraph), self.screen, evaluate_g=g_only)
+        if self.rows_jacobian:  # the Jacobian of the screened rows only: the values never need it
+
+            def rows_only(xx, rows):
+                return self.values(problem, cache.get(xx), xx, epigraph, rows=rows)[1]
+
+            if g_only is None:
+
+                def g_only(xx):
+                    return self.values(problem, cache.get(xx), xx, epigraph, derivatives=False)[0]
+
+        return _Family(
+            lambda xx: self.values(problem, cache.get(xx), xx, epigraph),
+            self.screen,
+            evaluate_g=g_only,
+            evaluate_rows=rows_only,
+        )
 
 
 @dataclass(frozen=True)

@@ -138,24 +138,27 @@ class MotionContinuity(_Constraint):
     screen: float = LIMIT_SCREEN
     lazy = True
 
-    def values(self, problem, res, x, epigraph=False, derivatives=True):
-        g, J = continuity_rows(problem, res, derivatives=derivatives)
+    #: the Jacobian of the screened rows only (``values(..., rows=)``, :class:`_Family`)
+    rows_jacobian = True
+
+    def values(self, problem, res, x, epigraph=False, derivatives=True, rows=None):
+        g, J = continuity_rows(problem, res, derivatives=derivatives, rows=rows)
         return g, (_with_t(J, 0.0, epigraph) if derivatives else None)
 
 
-def continuity_rows(problem, res, derivatives=True):
-    """The rows ``g`` ``(M,)`` and their Jacobian ``(M, k)`` (see the module text)."""
+def _chart(problem, q):
+    """The chart rows' quantities (see the module text): ``(joints, transfers, narrow, c, H,
+    still)``: the joints of at most a turn, a cell's transfer positions, which of those joints
+    are under a turn, ``c`` ``(N, nj)`` the in-chart values in the visiting order, ``H`` the half
+    range less the margin and CHART_EPS, ``still`` the joints whose values spread less than
+    CHART_EPS."""
     pairs = problem.motion
     r = problem.robot
-    q = res.q
-    dq = res.dq if derivatives else None  # (k, N, 6)
     seq = slice(None) if pairs.order is None else pairs.order  # the visiting order (chart rows)
     half = 0.5 * (r.upper - r.lower)
     mid = 0.5 * (r.upper + r.lower)
     joints = np.flatnonzero(r.upper - r.lower <= 2 * np.pi + 1e-9)
     H = half[joints] - problem.joint_margins()[joints]
-    gs, Js = [], []
-
     # chart rows: every pose, on one chart along the visiting order (see the module text)
     ql = q[seq][:, joints]
     transfers = pairs.transfers if pairs.transfers is not None and ql.shape[0] else np.zeros(0, int)
@@ -179,9 +182,29 @@ def continuity_rows(problem, res, derivatives=True):
     # whose values spread less than CHART_EPS is one chart wherever it is (the paper robot's
     # q4 = 180 at every pose, on its stop): its rows are the constant H / 2 (a row of value 0
     # with a noise gradient would only confuse the solver's QP).
-    H = H - CHART_EPS
+    return joints, transfers, narrow, c, H - CHART_EPS, spread < CHART_EPS
+
+
+def continuity_rows(problem, res, derivatives=True, rows=None):
+    """The rows ``g`` ``(M,)`` and their Jacobian ``(M, k)`` (see the module text).
+
+    ``rows`` (indices into ``g``, with ``derivatives``): the Jacobian of those rows only,
+    ``(len(rows), k)`` in their order -- the same bits as ``J[rows]`` of the full Jacobian
+    (each entry is the same product of the same factors), at a fraction of the cost when the
+    screen keeps few rows. ``g`` is always every row."""
+    subset = derivatives and rows is not None and getattr(res, "diag", None) is None
+    if subset:
+        derivatives = False  # the values here, the selected rows' Jacobian at the end
+    pairs = problem.motion
+    r = problem.robot
+    q = res.q
+    dq = res.dq if derivatives else None  # (k, N, 6)
+    seq = slice(None) if pairs.order is None else pairs.order  # the visiting order (chart rows)
+    mid = 0.5 * (r.upper + r.lower)
+    chart = _chart(problem, q)
+    joints, transfers, narrow, c, H, still = chart
+    gs, Js = [], []
     e = c - mid[joints]
-    still = spread < CHART_EPS
     g = np.where(still, 0.5 * H, (H * H - e * e) / (2 * H))
     gs.append(g.ravel())
     diag = getattr(res, "diag", None) if derivatives else None  # per-pose tool angles (Problem.jacobian)
@@ -240,13 +263,83 @@ def continuity_rows(problem, res, derivatives=True):
             dd = dq[:, tb][:, :, nj] - dq[:, ta][:, :, nj]
             Js.append((-(d / TRANSFER)[None] * dd).reshape(dq.shape[0], -1).T)
     g = np.concatenate(gs)
+    if subset:
+        return g, _rows_jacobian(problem, res, np.asarray(rows, dtype=int), chart)
     if not derivatives:
         return g, None
     if diag is not None:
         from scipy import sparse
 
-        return g, sparse.vstack(Js, format="csr")
-    return g, np.concatenate(Js, axis=0)
+        J = sparse.vstack(Js, format="csr")
+        return g, (J if rows is None else J[np.asarray(rows, dtype=int)])
+    J = np.concatenate(Js, axis=0)
+    return g, (J if rows is None else J[np.asarray(rows, dtype=int)])
+
+
+def _rows_jacobian(problem, res, rows, chart):
+    """``J[rows]`` of :func:`continuity_rows` without the Jacobian of the other rows (no
+    per-pose tool angles; ``chart`` its :func:`_chart`): every block's rows are the same
+    products as there, taken for the selected poses, pairs and joints only."""
+    pairs = problem.motion
+    r = problem.robot
+    q, dq = res.q, res.dq  # dq (k, N, 6)
+    k, n = dq.shape[0], q.shape[0]
+    order = np.arange(n) if pairs.order is None else np.asarray(pairs.order)
+    mid = 0.5 * (r.upper + r.lower)
+    joints, transfers, narrow, c, H, still = chart
+    nj = len(joints)
+    a, b = pairs.close[:, 0], pairs.close[:, 1]
+    J = np.zeros((rows.size, k))
+    n_chart, n_travel, n_wrist = n * nj, a.size * nj, a.size
+    lo = 0
+
+    def block(size):
+        nonlocal lo
+        sel = (rows >= lo) & (rows < lo + size)
+        local = rows[sel] - lo
+        lo += size
+        return sel, local
+
+    # chart rows (pose in the visiting order, joint): -(e / H) dq, as in continuity_rows
+    sel, loc = block(n_chart)
+    if loc.size:
+        p, jj = np.divmod(loc, nj)
+        e = c[p, jj] - mid[joints][jj]
+        coef = np.where(still[jj], 0.0, -(e / H[jj]))
+        J[sel] = (coef[None] * dq[:, order[p], joints[jj]]).T
+    # travel rows (close pair, joint)
+    sel, loc = block(n_travel)
+    if loc.size:
+        ei, jj = np.divmod(loc, nj)
+        ja = joints[jj]
+        delta = _wrap(q[b[ei], ja] - q[a[ei], ja])
+        dd = dq[:, b[ei], ja] - dq[:, a[ei], ja]
+        J[sel] = (-(delta / TRAVEL)[None] * dd).T
+    # wrist rows (close pair)
+    sel, ei = block(n_wrist)
+    if ei.size:
+        ea, eb = a[ei], b[ei]
+        poses, inv = np.unique(np.concatenate([ea, eb]), return_inverse=True)
+        theta = r.theta_from_q(q)[poses]  # as in continuity_rows (an affine map of all poses)
+        s4, c4, s5, c5 = np.sin(theta[:, 3]), np.cos(theta[:, 3]), np.sin(theta[:, 4]), np.cos(theta[:, 4])
+        u = np.stack([s5 * c4, s5 * s4], -1)
+        dth = np.einsum("knj,ji->kni", dq[:, poses], _theta_map(r))
+        d4, d5 = dth[:, :, 3], dth[:, :, 4]
+        du = np.stack([c5 * c4 * d5 - s5 * s4 * d4, c5 * s4 * d5 + s5 * c4 * d4], -1)
+        ia, ib = inv[: ea.size], inv[ea.size :]
+        ddot = np.einsum("kei,ei->ke", du[:, ia], u[ib]) + np.einsum("ei,kei->ke", u[ia], du[:, ib])
+        J[sel] = (ddot / WRIST_SCALE).T
+    # transfer rows (a cell's step, joint of less than a turn)
+    if transfers.size and narrow.any():
+        nn = joints[narrow]
+        sel, loc = block(transfers.size * nn.size)
+        if loc.size:
+            si, jj = np.divmod(loc, nn.size)
+            ta, tb, jn = order[transfers[si] - 1], order[transfers[si]], nn[jj]
+            d = _in_limits(q[tb, jn], mid[jn]) - _in_limits(q[ta, jn], mid[jn])
+            dd = dq[:, tb, jn] - dq[:, ta, jn]
+            J[sel] = (-(d / TRANSFER)[None] * dd).T
+    return J
 
 
 def motion_ok(problem, q):
