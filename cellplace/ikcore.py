@@ -144,11 +144,22 @@ def branch_signs(geom):
     plane) for shoulder ``k`` (0 front, 1 back); ``sphi[k, j]`` the sign of the elbow
     angle phi for shoulder ``k`` and elbow ``j`` (0 up, 1 down). The wrist branch is a
     sign of theta5, applied by the solvers.
+
+    Computed once per geometry (the solvers ask at every call with the same constants) and
+    kept on it, read-only: ``geom.front``, ``geom.s1`` and ``geom.a2`` are fixed when the
+    robot is made. Plain stand-ins for a geometry (without ``__dict__``) get it computed.
     """
+    cached = getattr(geom, "__dict__", {}).get("_branch_signs")
+    if cached is not None and cached[0] == (geom.front, geom.s1, geom.a2):
+        return cached[1]
     srho = geom.front * np.array([1.0, -1.0])
     # elbow up <=> srho * s1 * sign(a2) * sin(phi) < 0 (docs/kinematics.md)
     up = -srho * geom.s1 * np.sign(geom.a2)
     sphi = np.stack([up, -up], axis=-1)  # (shoulder, elbow)
+    srho.setflags(write=False)
+    sphi.setflags(write=False)
+    if hasattr(geom, "__dict__"):
+        geom.__dict__["_branch_signs"] = ((geom.front, geom.s1, geom.a2), (srho, sphi))
     return srho, sphi
 
 

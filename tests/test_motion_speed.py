@@ -167,3 +167,125 @@ def test_screened_rows_jacobian_leaves_the_optimum_unchanged(name, monkeypatch):
     assert np.array_equal(fast.x, full.x) and fast.distance == full.distance
     assert [r["nit"] for r in fast.search["runs"]] == [r["nit"] for r in full.search["runs"]]
     assert [r["distance"] for r in fast.search["runs"]] == [r["distance"] for r in full.search["runs"]]
+
+
+# ---- tool angles: the one-motion families' candidates checked together ---------------------------
+
+
+def _old_ok(motion, robot, q, status, min_margin=0.0):
+    """Motion.ok as it was: per-pose tests, then continuity(...).continuous of one joint set."""
+    from cellplace import continuity as ct
+    from cellplace import kinematics as kin
+
+    if np.any(status == kin.OUT_OF_REACH) or not np.all(robot.within_limits(q)):
+        return False
+    if np.any(np.minimum(q - robot.lower, robot.upper - q) < min_margin - 1e-9):
+        return False
+    wrist = np.abs(np.sin(robot.theta_from_q(q)[:, 4]))
+    return ct.continuity(q, robot.lower, robot.upper, motion.index, motion.operation, None, wrist).continuous
+
+
+def _old_motion_angles(spec, robot, configuration, tcp2base, tool, min_margin, motion, psi):
+    """ToolAngleFreedom.motion_angles as it was: one candidate at a time (the reference)."""
+    idx = np.flatnonzero(spec.enabled)
+
+    def passes(out):
+        res = spec._joints(robot, configuration, tcp2base, tool, out)
+        if not _old_ok(motion, robot, res.q, res.status, min_margin):
+            return None
+        return res.q if all(np.all(v >= 0) for v in spec._design_slacks(robot, res)) else None
+
+    if passes(psi) is not None:
+        return psi
+    T = np.asarray(tcp2base, dtype=float)[idx]
+    families = (
+        lambda: spec._sided(robot, configuration, tcp2base, T, tool, idx, psi, min_margin, motion),
+        lambda: spec._climbed(robot, configuration, T, tool, idx, min_margin, None),
+        lambda: spec._common(robot, configuration, T, tool, idx, min_margin),
+    )
+    for family in families:
+        found = []
+        for k, angles in enumerate(family()):
+            out = np.zeros(spec.n_poses)
+            out[idx] = angles
+            q = passes(out)
+            if q is not None:
+                found.append((-np.min(np.minimum(q - robot.lower, robot.upper - q)), k, out))
+        if found:
+            return min(found, key=lambda f: (f[0], f[1]))[2]
+    return None
+
+
+@pytest.fixture
+def tool_job(write_file):
+    from conftest import weiss_with_limits
+    from test_toolaxis_motion import JOB, OFFSET_TOOL, Q6
+
+    write_file("tight.yaml", weiss_with_limits([-180] * 5 + [-Q6], [180] * 5 + [Q6]))
+
+    def make(xyz, a=70, counts=(3, 4), tool=OFFSET_TOOL, extra=""):
+        text = JOB.format(
+            axis="free", tool=tool, x=xyz[0], y=xyz[1], z=xyz[2], a=a, k=counts[0], m=counts[1], extra=extra
+        )
+        return load_job(write_file("job.yaml", text))
+
+    return make
+
+
+@pytest.mark.parametrize(
+    "xyz, a, counts, margin",
+    [
+        ((231.0, 400.0, -100.0), 70, (3, 4), 0.0),  # the per-pose angles wrap joint 3: one-motion angles found
+        ((300.0, 200.0, -100.0), 0, (4, 5), 0.0),  # none of the candidates is one motion
+        ((231.0, 400.0, -100.0), 70, (3, 4), 0.05),  # with a min_margin
+        ((450.0, -150.0, 50.0), 30, (3, 4), 0.0),
+    ],
+)
+def test_motion_angles_checked_together_give_the_one_at_a_time_answer(tool_job, xyz, a, counts, margin):
+    from conftest import hand_frame
+
+    from cellplace.optimize.toolaxis import Motion, ToolAxis
+
+    job = tool_job(xyz, a=a, counts=counts)
+    spec = ToolAxis.for_job(job)
+    motion = Motion(job.index, job.operation)
+    frames = [hand_frame(xyz, (a, 0, 0))]
+    rng = np.random.default_rng(11)
+    frames += [hand_frame(np.add(xyz, rng.normal(0, 30, 3)), (a + rng.normal(0, 10), 0, 0)) for _ in range(2)]
+    for frame in frames:
+        targets = np.linalg.inv(job.base2world) @ frame @ job.slot2box
+        psi = spec.best_angles(job.robot, job.configuration, targets, job.tool, margin)
+        new = spec.motion_angles(job.robot, job.configuration, targets, job.tool, margin, motion, psi)
+        old = _old_motion_angles(spec, job.robot, job.configuration, targets, job.tool, margin, motion, psi)
+        assert (new is None) == (old is None)
+        if new is not None:
+            assert np.array_equal(new, old)
+
+
+def test_motion_ok_many_is_ok_of_each(tool_job):
+    """Motion.ok_many: the verdict of the old one-at-a-time Motion.ok for each of seeded random
+    joint sets (near the per-pose answer, with wraps, flips, poses out of reach, near limits)."""
+    from conftest import hand_frame
+
+    from cellplace import kinematics as kin
+    from cellplace.check import check
+    from cellplace.optimize.toolaxis import Motion
+
+    job = tool_job((350.0, -125.0, 0.0))
+    robot, n = job.robot, job.index.shape[0]
+    motion = Motion(job.index, job.operation)
+    rng = np.random.default_rng(2)
+    base = check(job, hand_frame((350.0, -125.0, 0.0), (70, 0, 0))).q  # one motion
+    Q = base[None] + rng.uniform(0, 0.05, (40, 1, 1)) * rng.normal(0, 1, (40, n, 6))
+    Q = np.clip(Q, robot.lower, robot.upper)  # q4 sits on its +-180 stop: either end
+    Q[::5, 0, 2] = np.pi - 1e-3  # across joint 3's stop
+    Q[1::5, :, 4] = 1e-3 * rng.standard_normal((8, n))  # a wrist near straight
+    Q[2::7, -1, 5] = robot.upper[5] - 0.02  # within a margin of a limit
+    status = np.zeros((40, n), dtype=np.int8)
+    status[3::9, 1] = kin.OUT_OF_REACH
+    for margin in (0.0, 0.05):
+        many = motion.ok_many(robot, Q, status, margin)
+        old = [_old_ok(motion, robot, Q[m], status[m], margin) for m in range(Q.shape[0])]
+        assert many.tolist() == old
+        if margin == 0.0:  # both verdicts arise (q4 sits on its stop: any margin refuses every set)
+            assert 0 < sum(old) < len(old), sum(old)

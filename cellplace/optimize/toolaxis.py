@@ -28,6 +28,7 @@ Pure math, SI units (rad); no I/O.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -362,16 +363,22 @@ class ToolAngleFreedom:
             lambda: self._common(robot, configuration, T, tool, idx, min_margin),
         )
         for family in families:  # three families, the later ones only when the earlier found nothing
-            found = []
-            for k, angles in enumerate(family()):  # a few candidates, each vectorised over the poses
+            outs, qs, held, status = [], [], [], []
+            for angles in family():  # a few candidates, each vectorised over the poses
                 out = np.zeros(self.n_poses)
                 out[idx] = angles
-                q = self._passes(robot, configuration, tcp2base, tool, out, min_margin, motion)
-                if q is not None:
-                    worst = np.min(np.minimum(q - robot.lower, robot.upper - q))
-                    found.append((-worst, k, out))
+                res = self._joints(robot, configuration, tcp2base, tool, out)
+                outs.append(out)
+                qs.append(res.q)
+                status.append(res.status)
+                held.append(all(np.all(v >= 0) for v in self._design_slacks(robot, res)))
+            if not outs:
+                continue
+            # one motion: the family's candidates checked together (Motion.ok_many, the same verdicts)
+            ok = np.asarray(held) & motion.ok_many(robot, np.stack(qs), np.stack(status), min_margin)
+            found = [(-np.min(np.minimum(qs[k] - robot.lower, robot.upper - qs[k])), k) for k in np.flatnonzero(ok)]
             if found:
-                return min(found, key=lambda f: (f[0], f[1]))[2]
+                return outs[min(found)[1]]
         return None
 
     def _climbed(self, robot, configuration, T, tool, idx, min_margin, grid=None):
@@ -552,18 +559,36 @@ class Motion:
     index: np.ndarray
     operation: np.ndarray
 
+    @functools.cached_property
+    def pairs(self):
+        """The pairs the exact check analyses (:func:`cellplace.continuity.analysis_pairs`), once
+        (None without grid indices: :func:`~cellplace.continuity.continuous_many` makes them)."""
+        from .. import continuity as ct
+
+        return None if self.index is None else ct.analysis_pairs(self.index, self.operation)
+
     def ok(self, robot, q, status, min_margin=0.0):
         """Every pose reachable and within the limits by ``min_margin`` (to 1e-9 rad), and
         ``q`` ``(N, 6)`` one motion (the exact check of ``check`` and the optimiser)."""
+        return bool(self.ok_many(robot, np.asarray(q, dtype=float)[None], np.asarray(status)[None], min_margin)[0])
+
+    def ok_many(self, robot, Q, status, min_margin=0.0):
+        """:meth:`ok` of ``M`` joint sets ``Q`` ``(M, N, 6)`` with their ``status`` ``(M, N)`` at
+        once: ``(M,)`` bool, one motion by :func:`cellplace.continuity.continuous_many` (the
+        verdict of :func:`cellplace.continuity.continuity`, vectorised over the candidates)."""
         from .. import continuity as ct
         from .. import kinematics as kin
 
-        if np.any(status == kin.OUT_OF_REACH) or not np.all(robot.within_limits(q)):
-            return False
-        if np.any(np.minimum(q - robot.lower, robot.upper - q) < min_margin - 1e-9):
-            return False
-        wrist = np.abs(np.sin(robot.theta_from_q(q)[:, 4]))
-        return ct.continuity(q, robot.lower, robot.upper, self.index, self.operation, None, wrist).continuous
+        Q = np.asarray(Q, dtype=float)
+        ok = ~np.any(np.asarray(status) == kin.OUT_OF_REACH, axis=-1) & np.all(robot.within_limits(Q), axis=-1)
+        ok &= ~np.any(np.minimum(Q - robot.lower, robot.upper - Q) < min_margin - 1e-9, axis=(-2, -1))
+        if ok.any():
+            sub = Q[ok]
+            wrist = np.abs(np.sin(robot.theta_from_q(sub)[..., 4]))
+            ok[ok] = ct.continuous_many(
+                sub, robot.lower, robot.upper, self.index, self.operation, wrist, pairs=self.pairs
+            )
+        return ok
 
 
 def _better(a, b):
