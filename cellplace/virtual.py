@@ -40,6 +40,7 @@ if TYPE_CHECKING:
 
 __all__ = [
     "BranchResult",
+    "branch_derivatives",
     "solve_branch",
     "smoothing_distortion",
 ]
@@ -84,6 +85,7 @@ def solve_branch(
     dwcp: ArrayLike | None = None,
     domega: ArrayLike | None = None,
     reference: ArrayLike | None = None,
+    keep: bool = False,
 ) -> BranchResult:
     """Virtual backward transform of ``(n, 4, 4)`` flange frames (m, base frame) in configuration ``s``.
 
@@ -96,7 +98,33 @@ def solve_branch(
     base frame along ``m`` parameters; when given, derivatives are returned.
     ``reference`` ``(n, 6)``: report each joint as the 2*pi-equivalent nearest to it
     (continuity along an optimiser's path) instead of nearest the range's middle.
+
+    ``keep`` (values only): the result keeps what its derivatives need, so that
+    :func:`branch_derivatives` adds them later without solving again -- the same bits
+    as solving with ``dwcp`` and ``domega`` (the values never depend on the derivatives;
+    the derivatives are the same expressions of the same values, in the same order).
     """
+    deriv = dwcp is not None
+    res, st = _solve_values(robot, flange2base, s, smoothing, reference)
+    if deriv:
+        _derive(st, dwcp, domega, res)
+    elif keep:
+        res._state = st
+    return res
+
+
+def branch_derivatives(res: BranchResult, dwcp: ArrayLike, domega: ArrayLike) -> BranchResult:
+    """Add the derivatives along ``dwcp``, ``domega`` (as :func:`solve_branch`) to ``res``, a
+    values-only result of ``solve_branch(..., keep=True)``: the same bits as solving with
+    them. Returns ``res`` (its ``dq``, ``dv``, ``dlateral``, ``dcos_elbow``, ``daxis1_gap`` set)."""
+    st = getattr(res, "_state", None)
+    if st is None:
+        raise ValueError("branch_derivatives needs a result of solve_branch(..., keep=True)")
+    return _derive(st, dwcp, domega, res)
+
+
+def _solve_values(robot, flange2base, s, smoothing, reference):
+    """The values of :func:`solve_branch` and the state its derivatives need (:func:`_derive`)."""
     g = robot.geometry
     T = np.asarray(flange2base, dtype=float).reshape(-1, 4, 4)
     n = T.shape[0]
@@ -104,18 +132,11 @@ def solve_branch(
     srho_all, sphi_all = branch_signs(g)
     srho = float(srho_all[kb])
     sj = float(sphi_all[kb, jb])
-    deriv = dwcp is not None
     bi = g.B6_inv
     Rf = T[:, :3, :3]
     Rw = Rf @ bi[:3, :3]
     p = T[:, :3, 3] + Rf @ bi[:3, 3]
     px, py, pz = p[:, 0], p[:, 1], p[:, 2]
-    if deriv:
-        m = np.broadcast_shapes(np.shape(dwcp)[:-1], np.shape(domega)[:-1], (1, n))[0]
-        dp = np.broadcast_to(dwcp, (m, n, 3))
-        om_const = np.asarray(domega)[:, 0, :] if np.ndim(domega) == 3 and np.shape(domega)[1] == 1 else None
-        om = np.broadcast_to(domega, (m, n, 3))
-        dpx, dpy, dpz = dp[..., 0], dp[..., 1], dp[..., 2]
 
     # ---- joint 1 -------------------------------------------------------------------
     R2 = px * px + py * py
@@ -128,14 +149,6 @@ def solve_branch(
     ye = -g.s1 * e
     c1, s1, th1 = joint1(px, py, rho, ye, srho)
     on_axis = Rn < 1e-15
-    if deriv:
-        dR2 = 2 * (px * dpx + py * dpy)
-        inside1 = gap > 0
-        drho = np.where(inside1, srho * dR2 / (2 * np.where(inside1, rho_abs, 1.0)), 0.0)
-        dlat = np.where(lateral > 0, -dR2 / (2 * np.where(Rn > 0, Rn, 1.0)), 0.0)
-        R2s = np.where(on_axis, 1.0, R2)
-        # theta1 = atan2(py, px) - atan2(ye, rho); rho^2 + ye^2 = max(R2, e^2)
-        dth1 = (px * dpy - py * dpx) / R2s + ye * drho / np.maximum(R2s, e * e)
 
     # ---- arm plane ---------------------------------------------------------------------
     ux = rho - g.a1
@@ -159,26 +172,6 @@ def solve_branch(
         dphi_dc = -1.0 / np.maximum(sin_abs, 1e-12)
     sinphi = sj * sphi_abs
     phi = sj * phi_abs
-    if deriv:
-        # every arm rate is a per-pose coefficient (n,) times dr (m, n): coefficients first
-        dux = drho
-        duy = g.s1 * dpz
-        rs = np.where(r > 0, r, 1.0)
-        dr = (ux * dux + uy * duy) / rs
-        dcos_raw = (r / (a2 * L3)) * dr
-        ws = np.where(w > 0, w, 1.0)
-        # w^2 = lmin^2 - a3^2 (grow) or lmax^2 - a3^2 (shrink), so dw = l dl / w
-        k_w = np.where(grow, (r - aa2) / ws, 0.0) + np.where(shrink, (r + aa2) / ws, 0.0)
-        k_w = np.where(w > 0, k_w, 0.0)
-        k_L = w * k_w / L
-        dv = k_w * dr
-        # c = (r^2 - a2^2 - L^2) / (2 a2 L); held at +-1 while the virtual axis acts
-        k_c = np.where(grow | shrink, 0.0, (r - L * k_L) / (a2 * L) - c * k_L / L)
-        k_phi = sj * dphi_dc * k_c
-        if (resid > 0).any():
-            k_res = np.where(resid > 0, np.sign(L - aa2) * k_L - 1.0, 0.0)
-            lat_s = np.where(lateral > 0, lateral, 1.0)
-            dlat = np.where(lateral > 0, (lat1 * dlat + resid * k_res * dr) / lat_s, 0.0)
 
     ax = a2 + L * cphi
     ay = L * sinphi
@@ -189,18 +182,6 @@ def solve_branch(
     beta = np.arctan2(kb3 * w_dir, a3)
     th3 = g.tau * (phi - beta)
     th23 = th2 + phi - beta
-    if deriv:
-        # theta2 = atan2(uy, ux) - atan2(ay, ax); beta = atan2(kb3 w, a3)
-        k_ax = k_L * cphi - L * sinphi * k_phi
-        k_ay = k_L * sinphi + L * cphi * k_phi
-        den = ax * ax + ay * ay
-        k_gamma = (ax * k_ay - ay * k_ax) / np.where(den > 0, den, 1.0)
-        den_b = a3 * a3 + w_dir * w_dir
-        k_beta = a3 * kb3 * dwdir_dv * k_w / np.where(den_b > 0, den_b, 1.0)
-        rr = np.where(r2 > 1e-300, r2, 1.0)
-        dth2 = (ux * duy - uy * dux) / rr - k_gamma * dr
-        dth3 = (g.tau * (k_phi - k_beta)) * dr
-        dth23 = dth2 + (k_phi - k_beta) * dr
 
     # ---- wrist ---------------------------------------------------------------------
     c23, s23 = cos_sin(th23)
@@ -212,36 +193,9 @@ def solve_branch(
     m00, m10, m20 = M[:, 0, 0], M[:, 1, 0], M[:, 2, 0]
     th4, th5, th6, c4, s4, h = wrist(m00, m10, m20, m02, m12, m22, g, robot)
     wrist_sing = h < SING_TOL
-    if deriv:
-        # angular velocity of the target relative to frame 3, in frame 3:
-        # R03^T (omega - dtheta1 z0 - dtheta23 z2), where R03^T z0 is R03's last row and
-        # R03^T z2 = X23^T e_z is constant (axis 2 is frame 2's z, which Rz(theta23) keeps)
-        z2_in_3 = g.X23[2]  # X23^T e_z
-        R03_t = np.ascontiguousarray(R03.transpose(1, 2, 0))  # (3, 3, n)
-        if om_const is not None:  # the same omega for every pose: one matrix product
-            rot = (om_const @ R03_t.reshape(3, -1)).reshape(-1, 3, n)
-        o = []
-        for i in range(3):  # three components, vectorised over parameters and poses
-            if om_const is not None:
-                oi = rot[:, i]
-            else:
-                oi = om[..., 0] * R03_t[0, i] + om[..., 1] * R03_t[1, i] + om[..., 2] * R03_t[2, i]
-            oi = oi - dth1 * R03_t[2, i]
-            if z2_in_3[i] != 0.0:
-                oi = oi - z2_in_3[i] * dth23
-            o.append(oi)
-        o0, o1, o2 = o
-        s4g = g.s4
-        det = s4g * (s4 * m12 + c4 * m02)
-        det = np.where(np.abs(det) > 1e-12, det, np.copysign(1e-12, det))
-        dth5 = (o0 * m12 - m02 * o1) / det
-        dth6 = s4g * (s4 * o1 + c4 * o0) / det
-        dth4 = o2 - m22 * dth6
 
     if wb:
         th4, th5, th6 = th4 + np.pi, -th5, th6 + np.pi
-        if deriv:
-            dth5 = -dth5
     theta = np.stack([th1, th2, th3, th4, th5, th6], axis=-1)
     q = robot.q_from_theta(theta)
     if reference is None:
@@ -265,16 +219,110 @@ def solve_branch(
         singular=sing,
         theta=theta,
     )
-    if deriv:
-        dtheta = np.stack([dth1, dth2, dth3, dth4, dth5, dth6], axis=-1)
-        dq = dtheta * robot.signs
-        for i, j, f in robot.couplings_inv:
-            dq[..., i] += f * dq[..., j]
-        res.dq = dq
-        res.dv = dv
-        res.dlateral = dlat
-        res.dcos_elbow = dcos_raw
-        res.daxis1_gap = dR2
+    st = dict(
+        robot=robot, g=g, n=n, wb=wb, srho=srho, sj=sj, px=px, py=py, gap=gap, rho_abs=rho_abs, Rn=Rn, lat1=lat1,
+        ye=ye, e=e, on_axis=on_axis, ux=ux, uy=uy, r=r, r2=r2, a2=a2, a3=a3, aa2=aa2, L3=L3, grow=grow,
+        shrink=shrink, w=w, L=L, c=c, resid=resid, lateral=lateral, dphi_dc=dphi_dc, cphi=cphi, sinphi=sinphi,
+        ax=ax, ay=ay, kb3=kb3, w_dir=w_dir, dwdir_dv=dwdir_dv, R03=R03, m02=m02, m12=m12, m22=m22, c4=c4, s4=s4,
+    )  # fmt: skip
+    return res, st
+
+
+def _derive(st, dwcp, domega, res):
+    """The derivatives of :func:`solve_branch` from its values' state ``st`` (into ``res``)."""
+    robot, g, n = st["robot"], st["g"], st["n"]
+    px, py, gap, rho_abs, Rn = st["px"], st["py"], st["gap"], st["rho_abs"], st["Rn"]
+    srho, sj, ye, e, on_axis = st["srho"], st["sj"], st["ye"], st["e"], st["on_axis"]
+    ux, uy, r, r2, a2, a3, aa2, L3 = st["ux"], st["uy"], st["r"], st["r2"], st["a2"], st["a3"], st["aa2"], st["L3"]
+    grow, shrink, w, L, c, resid = st["grow"], st["shrink"], st["w"], st["L"], st["c"], st["resid"]
+    lat1, lateral, dphi_dc, cphi, sinphi = st["lat1"], st["lateral"], st["dphi_dc"], st["cphi"], st["sinphi"]
+    ax, ay, kb3, w_dir, dwdir_dv = st["ax"], st["ay"], st["kb3"], st["w_dir"], st["dwdir_dv"]
+    R03, m02, m12, m22, c4, s4 = st["R03"], st["m02"], st["m12"], st["m22"], st["c4"], st["s4"]
+
+    m = np.broadcast_shapes(np.shape(dwcp)[:-1], np.shape(domega)[:-1], (1, n))[0]
+    dp = np.broadcast_to(dwcp, (m, n, 3))
+    om_const = np.asarray(domega)[:, 0, :] if np.ndim(domega) == 3 and np.shape(domega)[1] == 1 else None
+    om = np.broadcast_to(domega, (m, n, 3))
+    dpx, dpy, dpz = dp[..., 0], dp[..., 1], dp[..., 2]
+
+    # ---- joint 1 -------------------------------------------------------------------
+    dR2 = 2 * (px * dpx + py * dpy)
+    inside1 = gap > 0
+    drho = np.where(inside1, srho * dR2 / (2 * np.where(inside1, rho_abs, 1.0)), 0.0)
+    dlat = np.where(lat1 > 0, -dR2 / (2 * np.where(Rn > 0, Rn, 1.0)), 0.0)
+    R2s = np.where(on_axis, 1.0, px * px + py * py)
+    # theta1 = atan2(py, px) - atan2(ye, rho); rho^2 + ye^2 = max(R2, e^2)
+    dth1 = (px * dpy - py * dpx) / R2s + ye * drho / np.maximum(R2s, e * e)
+
+    # ---- arm plane: every arm rate is a per-pose coefficient (n,) times dr (m, n) ----------
+    dux = drho
+    duy = g.s1 * dpz
+    rs = np.where(r > 0, r, 1.0)
+    dr = (ux * dux + uy * duy) / rs
+    dcos_raw = (r / (a2 * L3)) * dr
+    ws = np.where(w > 0, w, 1.0)
+    # w^2 = lmin^2 - a3^2 (grow) or lmax^2 - a3^2 (shrink), so dw = l dl / w
+    k_w = np.where(grow, (r - aa2) / ws, 0.0) + np.where(shrink, (r + aa2) / ws, 0.0)
+    k_w = np.where(w > 0, k_w, 0.0)
+    k_L = w * k_w / L
+    dv = k_w * dr
+    # c = (r^2 - a2^2 - L^2) / (2 a2 L); held at +-1 while the virtual axis acts
+    k_c = np.where(grow | shrink, 0.0, (r - L * k_L) / (a2 * L) - c * k_L / L)
+    k_phi = sj * dphi_dc * k_c
+    if (resid > 0).any():
+        k_res = np.where(resid > 0, np.sign(L - aa2) * k_L - 1.0, 0.0)
+        lat_s = np.where(lateral > 0, lateral, 1.0)
+        dlat = np.where(lateral > 0, (lat1 * dlat + resid * k_res * dr) / lat_s, 0.0)
+
+    # theta2 = atan2(uy, ux) - atan2(ay, ax); beta = atan2(kb3 w, a3)
+    k_ax = k_L * cphi - L * sinphi * k_phi
+    k_ay = k_L * sinphi + L * cphi * k_phi
+    den = ax * ax + ay * ay
+    k_gamma = (ax * k_ay - ay * k_ax) / np.where(den > 0, den, 1.0)
+    den_b = a3 * a3 + w_dir * w_dir
+    k_beta = a3 * kb3 * dwdir_dv * k_w / np.where(den_b > 0, den_b, 1.0)
+    rr = np.where(r2 > 1e-300, r2, 1.0)
+    dth2 = (ux * duy - uy * dux) / rr - k_gamma * dr
+    dth3 = (g.tau * (k_phi - k_beta)) * dr
+    dth23 = dth2 + (k_phi - k_beta) * dr
+
+    # ---- wrist ---------------------------------------------------------------------
+    # angular velocity of the target relative to frame 3, in frame 3:
+    # R03^T (omega - dtheta1 z0 - dtheta23 z2), where R03^T z0 is R03's last row and
+    # R03^T z2 = X23^T e_z is constant (axis 2 is frame 2's z, which Rz(theta23) keeps)
+    z2_in_3 = g.X23[2]  # X23^T e_z
+    R03_t = np.ascontiguousarray(R03.transpose(1, 2, 0))  # (3, 3, n)
+    if om_const is not None:  # the same omega for every pose: one matrix product
+        rot = (om_const @ R03_t.reshape(3, -1)).reshape(-1, 3, n)
+    o = []
+    for i in range(3):  # three components, vectorised over parameters and poses
+        if om_const is not None:
+            oi = rot[:, i]
+        else:
+            oi = om[..., 0] * R03_t[0, i] + om[..., 1] * R03_t[1, i] + om[..., 2] * R03_t[2, i]
+        oi = oi - dth1 * R03_t[2, i]
+        if z2_in_3[i] != 0.0:
+            oi = oi - z2_in_3[i] * dth23
+        o.append(oi)
+    o0, o1, o2 = o
+    s4g = g.s4
+    det = s4g * (s4 * m12 + c4 * m02)
+    det = np.where(np.abs(det) > 1e-12, det, np.copysign(1e-12, det))
+    dth5 = (o0 * m12 - m02 * o1) / det
+    dth6 = s4g * (s4 * o1 + c4 * o0) / det
+    dth4 = o2 - m22 * dth6
+    if st["wb"]:
+        dth5 = -dth5
+
+    dtheta = np.stack([dth1, dth2, dth3, dth4, dth5, dth6], axis=-1)
+    dq = dtheta * robot.signs
+    for i, j, f in robot.couplings_inv:
+        dq[..., i] += f * dq[..., j]
+    res.dq = dq
+    res.dv = dv
+    res.dlateral = dlat
+    res.dcos_elbow = dcos_raw
+    res.daxis1_gap = dR2
     return res
 
 

@@ -50,30 +50,71 @@ def test_epigraph_rows_value_only(grid):
     assert np.array_equal(g, g2) and np.all(J[:, -1] == -1.0)
 
 
-def test_family_values_without_jacobian_until_asked(grid):
+@pytest.mark.parametrize("complete", [True, False])
+def test_family_values_without_jacobian_until_asked(grid, complete, monkeypatch):
+    """Values first (no derivatives), the Jacobian at the same point later: its derivatives
+    added to the kept values (Problem.derive, no second solve) or, without that, a second
+    evaluation of the point; either way not counted again."""
+    if not complete:
+        monkeypatch.setattr(type(grid), "can_derive", lambda self: False)
     counter = {"nfev": 0, "njev": 0, "nit": 0}
     cache = ph._Cache(grid, None, counter, None)
+    assert cache.complete == complete
     fam = MotionContinuity().family(grid, cache)
     calls = []
-    evaluate = grid.evaluate
+    evaluate, derive = grid.evaluate, grid.derive
 
-    def spy(x, smoothing=None, derivatives=True, reference=None):
+    def spy(x, smoothing=None, derivatives=True, reference=None, **kw):
         calls.append(derivatives)
-        return evaluate(x, smoothing=smoothing, derivatives=derivatives, reference=reference)
+        return evaluate(x, smoothing=smoothing, derivatives=derivatives, reference=reference, **kw)
 
-    grid.evaluate = spy
+    def spy_derive(x, res):
+        calls.append("derive")
+        return derive(x, res)
+
+    grid.evaluate, grid.derive = spy, spy_derive
+    second = "derive" if complete else True
     try:
         x = grid.start()
         fam.screen(x)
         g = fam.fun(x)  # values only: no derivatives
         assert calls == [False] and counter["nfev"] == 1
-        J = fam.jac(x)  # now with them: a second evaluation of the same point, not counted
-        assert calls == [False, True] and counter["nfev"] == 1
-        assert np.array_equal(fam.fun(x), g) and J.shape == (g.size, grid.n_vars)
+        J = fam.jac(x)  # now with them, at the same point: not counted
+        assert calls == [False, second] and counter["nfev"] == 1
+        assert np.array_equal(fam.fun(x), g) and J.shape == (fam.rows.size, grid.n_vars)
         fam.fun(x + 1e-3)
-        assert calls == [False, True, False] and counter["nfev"] == 2
+        assert calls == [False, second, False] and counter["nfev"] == 2
     finally:
-        del grid.evaluate
+        del grid.evaluate, grid.derive
+
+
+@pytest.mark.parametrize("name", ["tray-7x9-kr6-edge", "staircase-puma560"])
+@pytest.mark.parametrize("smoothing", [None, 0.01])
+def test_derivatives_added_to_kept_values_are_the_same_bits(name, smoothing):
+    """Problem.derive(x, evaluate(x, derivatives=False, keep=True)): every field the same bits
+    as evaluate(x) (values and derivatives), at seeded random points, with a reference."""
+    problem = problem_from_job(load_job(JOBS / f"{name}.yaml"))
+    assert problem.can_derive()
+    q_ref = problem.evaluate(problem.start())[0].q
+    fields = ("q", "v", "lateral", "cos_elbow", "axis1_gap", "sin_q5", "status", "singular", "theta")
+    fields += ("dq", "dv", "dlateral", "dcos_elbow", "daxis1_gap")
+    for i, x in enumerate(_points(problem, n=4, seed=9)):
+        ref = q_ref if i % 2 else None
+        full = problem.evaluate(x, smoothing=smoothing, reference=ref)[0]
+        kept = problem.evaluate(x, smoothing=smoothing, derivatives=False, reference=ref, keep=True)[0]
+        assert kept.dq is None
+        done = problem.derive(x, kept)
+        assert done is kept
+        for f in fields:
+            assert np.array_equal(getattr(full, f), getattr(done, f)), f
+
+
+def test_derive_needs_kept_values(grid):
+    from cellplace.virtual import branch_derivatives
+
+    res = grid.evaluate(grid.start(), derivatives=False)[0]
+    with pytest.raises(ValueError, match="keep=True"):
+        branch_derivatives(res, np.zeros((1, 1, 3)), np.zeros((1, 1, 3)))
 
 
 def test_lazy_evaluations_leave_the_optimum_unchanged(grid, monkeypatch):
@@ -88,6 +129,10 @@ def test_lazy_evaluations_leave_the_optimum_unchanged(grid, monkeypatch):
 
     monkeypatch.setattr(ph._Cache, "__init__", eager)
     full = optimize(grid, report_tolerance=False)
+    monkeypatch.setattr(ph._Cache, "__init__", init)
+    monkeypatch.setattr(type(grid), "can_derive", lambda self: False)
+    again = optimize(grid, report_tolerance=False)  # lazy, a second solve for the derivatives
+    assert again.nit == lazy.nit and np.array_equal(again.x, lazy.x) and again.nfev == lazy.nfev
     assert lazy.nit == full.nit and lazy.status == full.status
     assert np.array_equal(lazy.x, full.x)
     assert [h["objective"] for h in lazy.history] == [h["objective"] for h in full.history]
@@ -157,12 +202,16 @@ def test_jacobian_of_the_screened_rows_is_the_same_bits(name):
 @pytest.mark.parametrize("name", ["tray-7x9-kr6-edge", "paper-5x6"])
 def test_screened_rows_jacobian_leaves_the_optimum_unchanged(name, monkeypatch):
     """The whole job (C0 and the global stage's starts) with the screened rows' Jacobian and
-    with the full Jacobian's rows: the same runs, iterations and frame (bits)."""
+    the derivatives added to kept values, and with the full Jacobian's rows and a second
+    solve for the derivatives: the same runs, iterations and frame (bits)."""
     from cellplace.optimize import optimize_job
 
     job = load_job(JOBS / f"{name}.yaml")
     fast = optimize_job(job, report_tolerance=False)
     monkeypatch.setattr(MotionContinuity, "rows_jacobian", False)
+    from cellplace.optimize.problem import Problem
+
+    monkeypatch.setattr(Problem, "can_derive", lambda self: False)  # and the derivatives solved again
     full = optimize_job(job, report_tolerance=False)
     assert np.array_equal(fast.x, full.x) and fast.distance == full.distance
     assert [r["nit"] for r in fast.search["runs"]] == [r["nit"] for r in full.search["runs"]]

@@ -116,6 +116,9 @@ class _Cache:
         self.vkey = None  # the last value-only evaluation
         self.vres = None
         self.lazy = problem.layout.angles is None and not getattr(problem, "layout_is_cell", False)
+        #: a value-only evaluation keeps its state, so that the derivatives at that point (the
+        #: accepted trial point) are added without solving again (Problem.derive: the same bits)
+        self.complete = self.lazy and getattr(problem, "can_derive", lambda: False)()
 
     def get(self, x, derivatives=True):
         x = np.asarray(x, dtype=float)[: self.problem.n_vars]  # an epigraph variable t moves no pose
@@ -124,12 +127,17 @@ class _Cache:
             return self.res
         if not derivatives and self.lazy:
             if key != self.vkey:
+                more = {"keep": True} if self.complete else {}
                 self.vres, _ = self.problem.evaluate(
-                    x, smoothing=self.smoothing, derivatives=False, reference=self.reference
+                    x, smoothing=self.smoothing, derivatives=False, reference=self.reference, **more
                 )
                 self.vkey = key
                 self.counter["nfev"] += 1
             return self.vres
+        if self.complete and key == self.vkey:  # the values are there: only the derivatives
+            self.res = self.problem.derive(x, self.vres)
+            self.key = key
+            return self.res
         self.res, _ = self.problem.evaluate(x, smoothing=self.smoothing, reference=self.reference)
         if key != self.vkey:
             self.counter["nfev"] += 1

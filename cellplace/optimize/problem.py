@@ -242,11 +242,14 @@ class Problem:
         f2b = self.flange2box[None] if self.layout.angles is None else self._flange2box(X)
         return (self.world2base @ C)[:, None] @ f2b
 
-    def evaluate(self, x, smoothing=None, derivatives=True, reference=None) -> tuple[BranchResult, np.ndarray]:
+    def evaluate(
+        self, x, smoothing=None, derivatives=True, reference=None, keep=False
+    ) -> tuple[BranchResult, np.ndarray]:
         """Solve every pose at variables ``x``; returns the BranchResult and C.
 
         Derivatives are analytic, or central finite differences of the whole batch
-        (``gradients = "fd"``, step ``fd_step`` in m or rad) for comparison.
+        (``gradients = "fd"``, step ``fd_step`` in m or rad) for comparison. ``keep`` (values
+        only): the result keeps what :meth:`derive` needs (:func:`~cellplace.virtual.solve_branch`).
         """
         frames = self.layout.block_frames(x)
         C = self.layout.frame(x, frames)
@@ -262,8 +265,26 @@ class Problem:
         if derivatives:
             dwcp, domega = self.layout.tangents(x, self._wcp_in_box, self.world2base[:3, :3], frames)
             kw = {"dwcp": dwcp, "domega": domega}
-        res = solve_branch(self.robot, flange2base, self.configuration, smoothing=smoothing, reference=reference, **kw)
+        keep = keep and not derivatives
+        res = solve_branch(
+            self.robot, flange2base, self.configuration, smoothing=smoothing, reference=reference, keep=keep, **kw
+        )
         return self.post(res, reference), C
+
+    def can_derive(self) -> bool:
+        """Whether :meth:`derive` applies: analytic gradients, no per-pose block, no tool-axis
+        rotation (whose hook changes ``dq`` after the transform)."""
+        return self.layout.angles is None and self.gradients != "fd" and self.tool_axis is None
+
+    def derive(self, x, res) -> BranchResult:
+        """The derivatives of ``res = evaluate(x, derivatives=False, keep=True)[0]`` added to it
+        (:func:`~cellplace.virtual.branch_derivatives`): the same bits as ``evaluate(x)``, without
+        solving again (only where :meth:`can_derive`)."""
+        from ..virtual import branch_derivatives
+
+        frames = self.layout.block_frames(x)
+        dwcp, domega = self.layout.tangents(x, self._wcp_in_box, self.world2base[:3, :3], frames)
+        return branch_derivatives(res, dwcp, domega)
 
     def _evaluate_angles(self, x, frames, C, smoothing, derivatives, reference):
         """:meth:`evaluate` with a per-pose block (tool angles): the frame variables' directions,
