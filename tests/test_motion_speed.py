@@ -338,3 +338,25 @@ def test_motion_ok_many_is_ok_of_each(tool_job):
         assert many.tolist() == old
         if margin == 0.0:  # both verdicts arise (q4 sits on its stop: any margin refuses every set)
             assert 0 < sum(old) < len(old), sum(old)
+
+
+def test_branch_signs_once_per_geometry_the_same_values():
+    """ikcore.branch_signs is kept on the geometry (read-only): the same values as computed
+    afresh (by hand: front * (1, -1), elbow up = -srho * s1 * sign(a2)), the same arrays on the
+    next call, and a stand-in geometry without a __dict__ still gets them."""
+    from collections import namedtuple
+
+    from cellplace.ikcore import branch_signs
+
+    for name in ("paper-5x6", "staircase-puma560", "pallet-8x10-m20ia-edge"):
+        g = load_job(JOBS / f"{name}.yaml").robot.geometry
+        srho, sphi = branch_signs(g)
+        want = g.front * np.array([1.0, -1.0])
+        up = -want * g.s1 * np.sign(g.a2)
+        assert np.array_equal(srho, want) and np.array_equal(sphi, np.stack([up, -up], -1))
+        again = branch_signs(g)
+        assert again[0] is srho and again[1] is sphi
+        assert not srho.flags.writeable and not sphi.flags.writeable
+    Geo = namedtuple("Geo", "front s1 a2")
+    srho, sphi = branch_signs(Geo(-1.0, 1.0, -0.3))
+    assert srho.tolist() == [-1.0, 1.0] and sphi.tolist() == [[-1.0, 1.0], [1.0, -1.0]]
