@@ -195,6 +195,13 @@ def test_jacobian_of_the_screened_rows_is_the_same_bits(name):
             xt = np.concatenate([x, [0.1]])
             _, Jt = con.values(problem, res, xt, epigraph=True, rows=rows)
             assert np.array_equal(Jt[:, :-1], J[rows]) and np.all(Jt[:, -1] == 0.0)
+        # with a tolerance's joint allowances (per-pose chart and travel thresholds, .tolerance)
+        allow = rng.uniform(0.0, 0.05, (problem.n_poses, 6))
+        ga, Ja = continuity_rows(problem, res, allow=allow)
+        assert not np.array_equal(ga, g)
+        for rows in (np.arange(ga.size), rng.permutation(ga.size)[: max(1, ga.size // 5)]):
+            g2, J2 = continuity_rows(problem, res, allow=allow, rows=rows)
+            assert np.array_equal(ga, g2) and np.array_equal(Ja[rows], J2)
         seen_transfers |= problem.motion.transfers is not None and problem.motion.transfers.size > 0
     assert seen_transfers == name.startswith("cell-")
 

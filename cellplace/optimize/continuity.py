@@ -146,12 +146,12 @@ class MotionContinuity(_Constraint):
         return g, (_with_t(J, 0.0, epigraph) if derivatives else None)
 
 
-def _chart(problem, q):
+def _chart(problem, q, allow=None):
     """The chart rows' quantities (see the module text): ``(joints, transfers, narrow, c, H,
     still)``: the joints of at most a turn, a cell's transfer positions, which of those joints
     are under a turn, ``c`` ``(N, nj)`` the in-chart values in the visiting order, ``H`` the half
-    range less the margin and CHART_EPS, ``still`` the joints whose values spread less than
-    CHART_EPS."""
+    range less the margin and CHART_EPS (``(nj,)``, or ``(N, nj)`` less ``allow`` as in
+    :func:`continuity_rows`), ``still`` the joints whose values spread less than CHART_EPS."""
     pairs = problem.motion
     r = problem.robot
     seq = slice(None) if pairs.order is None else pairs.order  # the visiting order (chart rows)
@@ -182,11 +182,18 @@ def _chart(problem, q):
     # whose values spread less than CHART_EPS is one chart wherever it is (the paper robot's
     # q4 = 180 at every pose, on its stop): its rows are the constant H / 2 (a row of value 0
     # with a noise gradient would only confuse the solver's QP).
-    return joints, transfers, narrow, c, H - CHART_EPS, spread < CHART_EPS
+    H = H - CHART_EPS
+    if allow is not None:
+        H = np.maximum(H - allow[:, joints], 1e-6)  # (N, J)
+    return joints, transfers, narrow, c, H, spread < CHART_EPS
 
 
-def continuity_rows(problem, res, derivatives=True, rows=None):
+def continuity_rows(problem, res, derivatives=True, allow=None, rows=None):
     """The rows ``g`` ``(M,)`` and their Jacobian ``(M, k)`` (see the module text).
+
+    ``allow`` ``(N, 6)`` (rad, optional): per pose the worst-case change of each joint under
+    a frame error (:mod:`.tolerance`): the chart rows keep it from the stop (``H - allow``,
+    as the tolerant limit rows) and the travel rows from ``TRAVEL`` (``T - allow_a - allow_b``).
 
     ``rows`` (indices into ``g``, with ``derivatives``): the Jacobian of those rows only,
     ``(len(rows), k)`` in their order -- the same bits as ``J[rows]`` of the full Jacobian
@@ -201,7 +208,7 @@ def continuity_rows(problem, res, derivatives=True, rows=None):
     dq = res.dq if derivatives else None  # (k, N, 6)
     seq = slice(None) if pairs.order is None else pairs.order  # the visiting order (chart rows)
     mid = 0.5 * (r.upper + r.lower)
-    chart = _chart(problem, q)
+    chart = _chart(problem, q, allow)
     joints, transfers, narrow, c, H, still = chart
     gs, Js = [], []
     e = c - mid[joints]
@@ -218,12 +225,13 @@ def continuity_rows(problem, res, derivatives=True, rows=None):
     # travel rows: close pairs
     a, b = pairs.close[:, 0], pairs.close[:, 1]
     delta = _wrap(q[b][:, joints] - q[a][:, joints])
-    gs.append(((TRAVEL * TRAVEL - delta * delta) / (2 * TRAVEL)).ravel())
+    T = TRAVEL if allow is None else np.maximum(TRAVEL - allow[a][:, joints] - allow[b][:, joints], 1e-6)
+    gs.append(((T * T - delta * delta) / (2 * T)).ravel())
     if derivatives:
         dd = dq[:, b][:, :, joints] - dq[:, a][:, :, joints]
-        Js.append((-(delta / TRAVEL)[None] * dd).reshape(dq.shape[0], -1).T)
+        Js.append((-(delta / T)[None] * dd).reshape(dq.shape[0], -1).T)
         if diag is not None:  # a pair's row moves with both poses' angles
-            w = -(delta / TRAVEL)
+            w = -(delta / T)
             nj = len(joints)
             Js[-1] = problem.jacobian(
                 Js[-1],
@@ -264,7 +272,7 @@ def continuity_rows(problem, res, derivatives=True, rows=None):
             Js.append((-(d / TRANSFER)[None] * dd).reshape(dq.shape[0], -1).T)
     g = np.concatenate(gs)
     if subset:
-        return g, _rows_jacobian(problem, res, np.asarray(rows, dtype=int), chart)
+        return g, _rows_jacobian(problem, res, np.asarray(rows, dtype=int), chart, allow)
     if not derivatives:
         return g, None
     if diag is not None:
@@ -276,7 +284,7 @@ def continuity_rows(problem, res, derivatives=True, rows=None):
     return g, (J if rows is None else J[np.asarray(rows, dtype=int)])
 
 
-def _rows_jacobian(problem, res, rows, chart):
+def _rows_jacobian(problem, res, rows, chart, allow=None):
     """``J[rows]`` of :func:`continuity_rows` without the Jacobian of the other rows (no
     per-pose tool angles; ``chart`` its :func:`_chart`): every block's rows are the same
     products as there, taken for the selected poses, pairs and joints only."""
@@ -305,7 +313,7 @@ def _rows_jacobian(problem, res, rows, chart):
     if loc.size:
         p, jj = np.divmod(loc, nj)
         e = c[p, jj] - mid[joints][jj]
-        coef = np.where(still[jj], 0.0, -(e / H[jj]))
+        coef = np.where(still[jj], 0.0, -(e / (H[p, jj] if np.ndim(H) == 2 else H[jj])))
         J[sel] = (coef[None] * dq[:, order[p], joints[jj]]).T
     # travel rows (close pair, joint)
     sel, loc = block(n_travel)
@@ -314,7 +322,8 @@ def _rows_jacobian(problem, res, rows, chart):
         ja = joints[jj]
         delta = _wrap(q[b[ei], ja] - q[a[ei], ja])
         dd = dq[:, b[ei], ja] - dq[:, a[ei], ja]
-        J[sel] = (-(delta / TRAVEL)[None] * dd).T
+        T = TRAVEL if allow is None else np.maximum(TRAVEL - allow[a[ei], ja] - allow[b[ei], ja], 1e-6)
+        J[sel] = (-(delta / T)[None] * dd).T
     # wrist rows (close pair)
     sel, ei = block(n_wrist)
     if ei.size:
@@ -386,16 +395,31 @@ def relaxed_criterion(problem, objective, x, q_ref, solver, maxiter, rec):
     start with a break violates (SLSQP then often wanders far). Returns ``(PhaseResult,
     exact)`` with ``exact`` the :func:`~.problem.exact_status` of ``problem`` at its end,
     or ``(PhaseResult, None)`` when the relaxed end is not one motion (the phase is then
-    named ``<objective> per pose`` and the caller runs the constrained phase)."""
+    named ``<objective> per pose`` and the caller runs the constrained phase).
+
+    From a feasible start the phase is the per-pose optimiser's (the objective's ball bounds
+    through the start: SLSQP cannot step off into another basin); if its end is not one
+    motion, the phase runs once more with the plain bounds (it may end in another per-pose
+    optimum that is one motion) and that run is the one returned (its record counts both
+    solves' iterations and evaluations)."""
     from .phases import criterion_phase
     from .problem import exact_status
 
     free = relaxed(problem)
     feasible = exact_status(free, x)[0]
     xr, qr = objective.warm_start(free, x, feasible, q_ref)
-    ph, exact = criterion_phase(free, objective, xr, qr, solver, maxiter, rec)
-    if exact[0] and motion_ok(problem, exact[3]):
-        return ph, exact
+    nit = nfev = 0  # of a ball-bounded solve before: counted in the returned phase's record
+    for ball in (True, False) if feasible else (False,):
+        mark = len(getattr(rec, "iterates", ()))
+        ph, exact = criterion_phase(free, objective, xr, qr, solver, maxiter, rec, ball=ball)
+        ph.nit, ph.nfev = ph.nit + nit, ph.nfev + nfev
+        if exact[0] and motion_ok(problem, exact[3]):
+            return ph, exact
+        if not ball or rec.exhausted:
+            break
+        nit, nfev = ph.nit, ph.nfev
+        if hasattr(rec, "iterates"):
+            del rec.iterates[mark:]  # the caller's salvage looks along the returned phase's iterates only
     ph.name = f"{ph.name} per pose"
     ph.feasible = False
     return ph, None
