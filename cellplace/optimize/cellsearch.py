@@ -164,8 +164,10 @@ def score_cells(problem, X, margins=None, block_poses=BLOCK_POSES) -> np.ndarray
         close = where[np.asarray(motion.close, dtype=int).reshape(-1, 2)]
         n = order.size
         seq = np.stack([np.arange(n - 1), np.arange(1, n)], -1) if n > 1 else np.zeros((0, 2), int)
-        known = {tuple(sorted(p)) for p in close.tolist()}
-        steps = seq[[tuple(s) not in known for s in seq.tolist()]].reshape(-1, 2)  # transfers, row changes
+        cs = np.sort(close, axis=1)
+        near = np.zeros(max(n - 1, 0), dtype=bool)  # steps of the visiting order that are close pairs
+        near[cs[cs[:, 1] - cs[:, 0] == 1, 0]] = True
+        steps = seq[~near]  # the other steps: transfers, row changes
     for a in range(0, M, per):
         Xb = X[a : a + per]
         m = Xb.shape[0]
