@@ -259,15 +259,19 @@ def _motion_failure(problem, Q, D):
     ``what`` "motion", ``pose`` the first pose of its first break (``joint`` None: the
     screens name a failure by its joint when one is given, and a break is not a limit)."""
     from .. import continuity as ct
+    from .continuity import motion_ok_many
 
     r, pairs = problem.robot, problem.motion
-    for j in range(Q.shape[0]):  # per frame (each vectorised over the poses)
-        wrist = np.abs(np.sin(r.theta_from_q(Q[j])[:, 4]))
-        m = ct.continuity(Q[j], r.lower, r.upper, pairs.index, pairs.operation, None, wrist)
-        if not m.continuous:
-            pose = int(m.events[0].a) if m.events else 0
-            return {"pose": pose, "what": "motion", "joint": None, "delta": np.asarray(D[j], float)}
-    return None
+    bad = np.flatnonzero(~motion_ok_many(problem, Q))  # the verdicts of all frames at once
+    if not bad.size:
+        return None
+    j = int(bad[0])  # the first failing frame: its first break, by the full analysis (as check)
+    q = Q[j] if pairs.order is None else Q[j][pairs.order]
+    index, operation = pairs.visiting()
+    m = ct.continuity(q, r.lower, r.upper, index, operation, None, np.abs(np.sin(r.theta_from_q(q)[:, 4])))
+    pose = int(m.events[0].a) if m.events else 0
+    pose = pose if pairs.order is None else int(pairs.order[pose])
+    return {"pose": pose, "what": "motion", "joint": None, "delta": np.asarray(D[j], float)}
 
 
 def _linear_slack(problem, sens, D):
