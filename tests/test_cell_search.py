@@ -327,8 +327,6 @@ def test_score_is_zero_exactly_where_the_exact_check_passes_and_ignores_blocking
     motion (the default) 0 still implies the exact check (motion included), the motion term
     only adds, and it is 0 where the per-pose score is 0 and the pose set is one motion
     with room (the continuity rows' margins: some such samples exist)."""
-    from cellplace.optimize.cell import CellProblem
-
     problem = cell_problem_of(load_cell(CELL3))
     assert problem.motion is not None
     per_pose = problem._rebuilt(problem.stations, problem.limits, continuity=False)
@@ -341,7 +339,6 @@ def test_score_is_zero_exactly_where_the_exact_check_passes_and_ignores_blocking
     assert int((s == 0).sum()) > 0 and int((s > s0).sum()) > 0  # the samples see both kinds
     assert np.array_equal(s, score_cells(problem, X, block_poses=60))  # 1 candidate per block
     assert np.array_equal(s[7:9], score_cells(problem, X[7:9]))
-    assert isinstance(problem, CellProblem)
 
 
 def test_cell_constraints_count_in_the_score():

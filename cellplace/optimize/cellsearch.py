@@ -81,7 +81,7 @@ from .. import search as gs
 from .. import transforms as tf
 from ..job import SearchSpec
 from .cell import CellResult, optimize_cell, optimize_cell_auto
-from .multistart import PROOF_CELLS, SAME_START, rank
+from .multistart import PROOF_CELLS, SAME_START, budget_record, rank, run_record
 from .threads import one_blas_thread
 
 __all__ = [
@@ -505,33 +505,11 @@ def _search(problem, solver, objective, maxiter, progress, budget, first=None):
     best_i = min(range(len(runs)), key=lambda i: (rank(runs[i].result), i))
     best = runs[best_i]
     record = {
-        "candidates": int(budget.candidates),
-        "starts_requested": int(budget.starts),
-        "seed": int(budget.seed),
-        "workers": int(budget.workers),
-        "global_seconds": float(t_stage),
-        "skipped": skipped,
+        **budget_record(budget, t_stage, skipped),
         "dropped": dropped,
         "chosen": int(best_i),
         "variables": list(problem.layout.names),
-        "runs": [
-            {
-                "start": i,
-                "from_c0": i == 0,
-                "x": [float(v) for v in starts[i]],
-                "score": scores[i],
-                "feasible": bool(o.feasible),
-                "failing": int(o.result.failing),
-                "distance": float(o.result.distance),
-                "fun": float(o.result.fun),
-                "status": int(o.result.status),
-                "message": o.result.message,
-                "nit": int(o.result.nit),
-                "nfev": int(o.result.nfev),
-                "seconds": float(o.result.seconds),
-            }
-            for i, o in enumerate(runs)
-        ],
+        "runs": [run_record(i, starts[i], scores[i], o.result, feasible=o.feasible) for i, o in enumerate(runs)],
     }
     best.result = dataclasses.replace(
         best.result,

@@ -46,7 +46,7 @@ from .threads import one_blas_thread
 from .tolerance import held_tolerance
 from .variables import BoxPose
 
-__all__ = ["optimize_global", "prove", "rank", "search_starts"]
+__all__ = ["budget_record", "optimize_global", "prove", "rank", "run_record", "search_starts"]
 
 #: branch-and-bound cells the proof may use (cellplace.certificates; a few seconds at most)
 PROOF_CELLS = 20_000
@@ -61,6 +61,41 @@ def rank(result):
         key = result.distance if result.objective == "nearest" else -result.fun
         return (0, int(result.tolerant is False), round(key, 6), -round(result.min_margin, 9))
     return (1, int(result.failing), round(result.distance, 6), -round(result.min_margin, 9))
+
+
+def budget_record(budget: SearchSpec, seconds, skipped):
+    """The head of a search record (job and cell alike): the budget, the global stage's
+    seconds and why it was skipped (None: it ran)."""
+    return {
+        "candidates": int(budget.candidates),
+        "starts_requested": int(budget.starts),
+        "seed": int(budget.seed),
+        "workers": int(budget.workers),
+        "global_seconds": float(seconds),
+        "skipped": skipped,
+    }
+
+
+def run_record(i, x, score, result, feasible=None, **more):
+    """One run of a search record: start ``i`` (0: from C0), its start ``x`` (the layout's
+    variables), ``more`` (e.g. the box parameters), its score and the Result's figures;
+    ``feasible`` overrides ``result.feasible`` (a cell's verdict includes its motion)."""
+    return {
+        "start": i,
+        "from_c0": i == 0,
+        "x": [float(v) for v in x],
+        **more,
+        "score": score,
+        "feasible": bool(result.feasible if feasible is None else feasible),
+        "failing": int(result.failing),
+        "distance": float(result.distance),
+        "fun": float(result.fun),
+        "status": int(result.status),
+        "message": result.message,
+        "nit": int(result.nit),
+        "nfev": int(result.nfev),
+        "seconds": float(result.seconds),
+    }
 
 
 def search_starts(problem: Problem, budget: SearchSpec):
@@ -237,31 +272,11 @@ def _optimize_global(problem, solver, objective, maxiter, progress, budget, labe
     best_i = min(range(len(runs)), key=lambda i: (rank(runs[i]), i))
     best = runs[best_i]
     record = {
-        "candidates": int(budget.candidates),
-        "starts_requested": int(budget.starts),
-        "seed": int(budget.seed),
-        "workers": int(budget.workers),
-        "global_seconds": float(t_stage),
-        "skipped": skipped,
+        **budget_record(budget, t_stage, skipped),
         "ball_proof": ball,
         "chosen": int(best_i),
         "runs": [
-            {
-                "start": i,
-                "from_c0": i == 0,
-                "x": [float(v) for v in starts[i]],
-                "params": [float(v) for v in problem.params(starts[i])],
-                "score": scores[i],
-                "feasible": bool(r.feasible),
-                "failing": int(r.failing),
-                "distance": float(r.distance),
-                "fun": float(r.fun),
-                "status": int(r.status),
-                "message": r.message,
-                "nit": int(r.nit),
-                "nfev": int(r.nfev),
-                "seconds": float(r.seconds),
-            }
+            run_record(i, starts[i], scores[i], r, params=[float(v) for v in problem.params(starts[i])])
             for i, r in enumerate(runs)
         ],
     }
