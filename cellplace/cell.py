@@ -77,6 +77,8 @@ __all__ = [
     "cell_limits",
     "station_job",
     "station_tolerances",
+    "base_tolerance",
+    "base_tolerance_line",
     "CellCheck",
     "cell_check_document",
     "cell_optimize_document",
@@ -97,7 +99,7 @@ STATION_KEYS = {
     "optimize",
     "relative_to",
 }
-BASE_KEYS = {"frame", "variables", "bounds"}
+BASE_KEYS = {"frame", "variables", "bounds", "tolerance"}
 #: the cell-level optimize keys (the variables and bounds belong to the base and the stations):
 #: those of the JSON Schema (cellplace/fileschema.py), one list for both
 CELL_OPTIMIZE_KEYS = set(fs.CELL["properties"]["optimize"]["properties"])
@@ -140,6 +142,9 @@ class Cell:
     data: dict = field(repr=False, default_factory=dict)
     #: ``optimize: station_gap`` (m): every two stations' footprints at least this far apart; None = not asked for
     station_gap: float | None = None
+    #: ``base: tolerance`` ``(6,)`` (m, rad): the error of the robot base's placement (an AGV's
+    #: docking, a pedestal's) the cell must survive, every station moving with it; None = not asked for
+    base_tolerance: np.ndarray | None = None
 
     @property
     def n_poses(self):
@@ -201,7 +206,7 @@ def cell_from_data(data, file="<job>", job_dir=None):
     tool = read_frame(top["tool"], **units) if top.has("tool") else robot.tool
     if top.has("base") and top.has("base2world"):
         raise top["base2world"].error("give the base either as 'base: {frame: ...}' or as 'base2world', not both")
-    base_vars, base_bounds = (), np.zeros((0, 2))
+    base_vars, base_bounds, base_tolerance = (), np.zeros((0, 2)), None
     if top.has("base"):
         bf = top["base"]
         bf.mapping(allowed=BASE_KEYS)
@@ -209,6 +214,10 @@ def cell_from_data(data, file="<job>", job_dir=None):
         if bf.has("variables"):
             base_vars = _read_variables(bf["variables"], "x, y, z, a, b, c (of base2world)")
         base_bounds, _ = _read_bounds(bf.get("bounds"), base_vars, length, angle)
+        if bf.has("tolerance"):  # mm and deg as optimize.tolerance (read by the same code)
+            only = LineDict({"tolerance": bf.value["tolerance"]})
+            only.lines, only.line = getattr(bf.value, "lines", {}), getattr(bf.value, "line", None)
+            base_tolerance = read_optimize(Field(only, bf.file, bf.path, bf.line), **units).tolerance
     else:
         base2world = read_frame(top.get("base2world"), default=np.eye(4), **units)
     of = top.get("optimize")
@@ -377,6 +386,7 @@ def cell_from_data(data, file="<job>", job_dir=None):
         visit=visit,
         data=data,
         station_gap=station_gap,
+        base_tolerance=base_tolerance,
     )
 
 
@@ -493,6 +503,7 @@ def cell_problem(cell, configurations=None):
         tolerance=spec.tolerance,
         continuity=bool(spec.continuity),
         visit=cell.visit,
+        base_tolerance=cell.base_tolerance,
     )
 
 
@@ -528,6 +539,7 @@ def optimize_cell_job(cell, solver=None, objective=None, progress=None, toleranc
     )
     if tolerance:
         out.tolerances = station_tolerances(cell, out.base2world, out.station2world, out.configurations)
+        out.base_tolerance = base_tolerance(cell, out.base2world, out.station2world, out.configurations)
     return out
 
 
@@ -551,31 +563,43 @@ def station_job(cell, i, base2world, station2world, configuration=None):
     return job
 
 
+def _frame_errors(cell, base2world, station2world, configurations, station):
+    """The :class:`~cellplace.optimize.cell.FrameErrors` of the cell at these frames: the base
+    (``station`` None) or station ``station`` moved."""
+    from .optimize.cell import FrameErrors, fixed_problem
+
+    problem = fixed_problem(cell_problem(cell, configurations), base2world, station2world)
+    return FrameErrors(problem, problem.start(), station)
+
+
+def _tolerance_record(errors, requested):
+    import time
+
+    t0 = time.perf_counter()
+    held = errors.held()
+    held.extra["seconds"] = time.perf_counter() - t0
+    return {"held": held, "requested": None if requested is None else errors.check(requested)}
+
+
 def station_tolerances(cell, base2world, station2world, configurations):
     """Per station (stacking order) ``{"held": HeldTolerance, "requested": ToleranceCheck or
     None}``: the station's frame alone moved by the error (the base and the other stations
-    at their frames), each check exact (:mod:`cellplace.optimize.tolerance`: the joints,
-    reach, ``min_margin``, the design keys, table, keep-out and floor; not the separation
-    of the stations)."""
-    import time
+    at their frames), each check exact (:class:`~cellplace.optimize.cell.FrameErrors`: the
+    joints, reach, ``min_margin``, the design keys, table, keep-out and floor, and the whole
+    cell's motion, the transfers to the stations before and after it included; not the
+    separation of the stations). A failure names its ``station`` (stacking index) and pose."""
+    return [
+        _tolerance_record(_frame_errors(cell, base2world, station2world, configurations, i), cell.optimize.tolerance)
+        for i in range(len(cell.stations))
+    ]
 
-    from .optimize import problem_from_job
-    from .optimize.tolerance import check_tolerance, held_tolerance
 
-    out = []
-    for i in range(len(cell.stations)):
-        job = station_job(cell, i, base2world, station2world[i], configurations[i])
-        job = dataclasses.replace(job, optimize=dataclasses.replace(job.optimize, variables=(), bounds={}))
-        problem = problem_from_job(job)
-        x = problem.start()
-        t0 = time.perf_counter()
-        held = held_tolerance(problem, x)
-        held.extra["seconds"] = time.perf_counter() - t0
-        req = None
-        if cell.optimize.tolerance is not None:
-            req = check_tolerance(problem, x, cell.optimize.tolerance)
-        out.append({"held": held, "requested": req})
-    return out
+def base_tolerance(cell, base2world, station2world, configurations):
+    """The robot base's tolerance record ``{"held", "requested"}`` (as a station's in
+    :func:`station_tolerances`): ``base2world`` moved by the error, every station with it,
+    the whole cell checked exactly at every frame (every pose, the cell constraints, the
+    whole motion); ``requested`` the check of ``base: tolerance`` or None."""
+    return _tolerance_record(_frame_errors(cell, base2world, station2world, configurations, None), cell.base_tolerance)
 
 
 # --------------------------------------------------------------------------------------
@@ -602,6 +626,8 @@ class CellCheck:
     motion: object = None
     #: per step of the visiting order ``(station index, pose index in the station)``
     motion_poses: list = field(default_factory=list)
+    #: the robot base's tolerance record (:func:`base_tolerance`) or None
+    base_tolerance: dict | None = None
 
     @property
     def motion_required(self):
@@ -615,8 +641,10 @@ class CellCheck:
 
     @property
     def tolerance_held(self):
-        """False if a requested ``optimize: tolerance`` is not held by some station."""
-        return all(t["requested"] is None or t["requested"].held for t in self.tolerances)
+        """False if a requested ``optimize: tolerance`` is not held by some station or a
+        requested ``base: tolerance`` not by the base."""
+        recs = [*self.tolerances, *([self.base_tolerance] if self.base_tolerance else [])]
+        return all(t["requested"] is None or t["requested"].held for t in recs)
 
     @property
     def feasible(self):
@@ -810,6 +838,7 @@ def check_result(cell, out):
     frames and configurations, with its per-station tolerance records."""
     checked = check_cell(cell, out.base2world, out.station2world, out.configurations or None)
     checked.tolerances = list(getattr(out, "tolerances", []) or [])
+    checked.base_tolerance = getattr(out, "base_tolerance", None)
     return checked
 
 
@@ -840,7 +869,7 @@ def cell_check_document(checked):
                 {"station": cell.stations[j].name, "distance_mm": float(m_to_mm(d))} for j, d in checked.too_close(i)
             ]
         if checked.tolerances:
-            doc["tolerance"] = _tolerance_doc(checked.tolerances[i], cell.optimize.tolerance)
+            doc["tolerance"] = _tolerance_doc(checked.tolerances[i], cell.optimize.tolerance, cell)
         stations.append(doc)
     extra = {}
     if cell.station_gap is not None:
@@ -853,7 +882,9 @@ def cell_check_document(checked):
             }
             for a, b, d in checked.separation
         ]
-    if checked.tolerances:
+    if checked.base_tolerance:
+        extra["base_tolerance"] = _tolerance_doc(checked.base_tolerance, cell.base_tolerance, cell)
+    if checked.tolerances or checked.base_tolerance:
         extra["tolerance_held"] = checked.tolerance_held
     return to_jsonable(
         {
@@ -873,15 +904,48 @@ def cell_check_document(checked):
     )
 
 
-def _tolerance_doc(rec, requested):
-    """One station's tolerance record in mm and deg: ``held_mm``, ``held_deg``, ``beyond_mm``
-    and, with ``optimize: tolerance``, ``requested: {xyz, abc, held, frames_checked}``."""
+def _failure_doc(failure, cell):
+    """A tolerance failure in file units: ``station`` (name), ``pose`` (its index there),
+    ``label`` (``(k,l)`` and the operation), ``what``, ``joint`` (1-based or None), ``delta``
+    ``{xyz mm, abc deg}`` (the frame error); None if there is none."""
+    if failure is None:
+        return None
+    k = int(failure.get("station", 0))
+    s, pose = cell.stations[k], int(failure["pose"])
+    labels = station_labels(s.job)
+    d = np.asarray(failure["delta"], dtype=float)
+    return {
+        "station": s.name,
+        "pose": pose,
+        "label": labels[pose] if 0 <= pose < len(labels) else None,
+        "what": failure["what"],
+        "joint": failure["joint"],
+        "delta": {"xyz": [float(v) for v in m_to_mm(d[:3])], "abc": [float(v) for v in rad_to_deg(d[3:])]},
+    }
+
+
+def _failure_text(f):
+    """``input (3,1) pick: joint 5 at xyz (...) mm abc (...) deg`` of :func:`_failure_doc`."""
+    what = f"joint {f['joint']}" if f["joint"] else f["what"]
+    d = f["delta"]
+    return (
+        f"{f['station']} {f['label']}: {what} at the error xyz ({' '.join(f'{v:+.3f}' for v in d['xyz'])}) mm "
+        f"abc ({' '.join(f'{v:+.4f}' for v in d['abc'])}) deg"
+    )
+
+
+def _tolerance_doc(rec, requested, cell=None):
+    """A station's or the base's tolerance record in mm and deg: ``held_mm``, ``held_deg``,
+    ``beyond_mm``, ``first_failure`` (at ``beyond_mm``: :func:`_failure_doc`) and, with a
+    requested tolerance, ``requested: {xyz, abc, held, frames_checked, failure}``."""
     h = rec["held"]
     doc = {
         "held_mm": float(m_to_mm(h.held)),
         "held_deg": float(rad_to_deg(h.held_angle)),
         "beyond_mm": None if h.beyond is None else float(m_to_mm(h.beyond)),
     }
+    if cell is not None:
+        doc["first_failure"] = _failure_doc(h.failure, cell)
     if rec["requested"] is not None:
         doc["requested"] = {
             "xyz": [float(v) for v in m_to_mm(requested[:3])],
@@ -889,7 +953,26 @@ def _tolerance_doc(rec, requested):
             "held": bool(rec["requested"].held),
             "frames_checked": int(rec["requested"].n_frames),
         }
+        if cell is not None:
+            doc["requested"]["failure"] = _failure_doc(rec["requested"].failure, cell)
     return doc
+
+
+def base_tolerance_line(checked):
+    """The text line of the robot base's tolerance (``optimize``), or "" without a record."""
+    rec = checked.base_tolerance
+    if not rec:
+        return ""
+    t = _tolerance_doc(rec, checked.cell.base_tolerance, checked.cell)
+    line = f"robot base tolerance (every station with it): holds ±{t['held_mm']:.3f} mm / ±{t['held_deg']:.4f} deg"
+    if t["first_failure"] is not None:
+        line += f"; first failure beyond it: {_failure_text(t['first_failure'])}"
+    if "requested" in t:
+        r = t["requested"]
+        line += f"; requested base tolerance {'held' if r['held'] else 'NOT held'}"
+        if r["failure"] is not None:
+            line += f" ({_failure_text(r['failure'])})"
+    return line
 
 
 def cell_optimize_document(cell, out, before, after):
@@ -1029,10 +1112,12 @@ def station_line(checked, i):
             f"; {what} station {checked.cell.stations[j].name} (station_gap {m_to_mm(checked.cell.station_gap):g} mm)"
         )
     if checked.tolerances:
-        t = _tolerance_doc(checked.tolerances[i], checked.cell.optimize.tolerance)
+        t = _tolerance_doc(checked.tolerances[i], checked.cell.optimize.tolerance, checked.cell)
         line += f"; holds ±{t['held_mm']:.3f} mm / ±{t['held_deg']:.4f} deg"
         if "requested" in t:
             line += f", requested tolerance {'held' if t['requested']['held'] else 'NOT held'}"
+            if t["requested"]["failure"] is not None:
+                line += f" ({_failure_text(t['requested']['failure'])})"
     return line
 
 

@@ -273,6 +273,7 @@ CELL = _object(
                 "frame": JOB_FRAME,
                 "variables": _VARIABLE_LIST,
                 "bounds": _object({v: _BOUND for v in VARIABLES}),
+                "tolerance": TOLERANCE,
             }
         ),
         "optimize": _object(

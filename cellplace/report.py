@@ -415,6 +415,45 @@ def _xyzabc_md(frame, dx=3, da=4):
     return f"xyz [{', '.join(_f(v, dx) for v in d['xyz'])}] mm, abc [{', '.join(_f(v, da) for v in d['abc'])}] deg"
 
 
+def _cell_tolerance_lines(cell, after):
+    """A cell's ``## Placement tolerance`` section: one row for the robot base (every station
+    moving with it) and one per station (its frame moved alone), each with the uniform
+    tolerance it holds, the first failure beyond it and a requested tolerance's verdict;
+    empty without tolerance records."""
+    from .cell import _failure_text, _tolerance_doc
+
+    if not after.tolerances and not after.base_tolerance:
+        return []
+    L = ["## Placement tolerance", ""]
+    L.append(
+        "Per frame moved alone (the robot base moves every station with it), the largest uniform error "
+        "±t mm on x, y, z with ±0.1·t deg on a, b, c that keeps the cell feasible: every pose by the exact "
+        "check at the corners and seeded samples of that box of errors, the cell constraints and the "
+        "whole cell's motion (the transfers between stations included)."
+    )
+    L.append("")
+    recs = []
+    if after.base_tolerance:
+        recs.append(("robot base", after.base_tolerance, cell.base_tolerance))
+    recs += [(f"station {cell.stations[i].name}", after.tolerances[i], cell.optimize.tolerance) for i in cell.visit]
+    rows = []
+    for name, rec, requested in recs:
+        d = _tolerance_doc(rec, requested, cell)
+        fail = "-" if d["first_failure"] is None else _failure_text(d["first_failure"])
+        req = "-"
+        if "requested" in d:
+            r = d["requested"]
+            req = (
+                f"xyz ({' '.join(_f(v, 3) for v in r['xyz'])}) mm, abc ({' '.join(_f(v, 3) for v in r['abc'])}) deg: "
+                + ("held" if r["held"] else f"**NOT held** ({_failure_text(r['failure'])})")
+                + f", {r['frames_checked']} frames"
+            )
+        rows.append([name, f"±{_f(d['held_mm'], 3)} mm / ±{_f(d['held_deg'], 4)} deg", fail, req])
+    L.append(_md_table(["frame", "holds", "first failure beyond it", "requested"], rows))
+    L.append("")
+    return L
+
+
 def cell_report_markdown(cell, out, before, after, plot_files=(), timing=True):
     """The text of a cell's ``report.md`` (Markdown): the verdict (``feasible`` by the exact
     check of every station; "no feasible frame exists" only with the proof of
@@ -497,6 +536,7 @@ def cell_report_markdown(cell, out, before, after, plot_files=(), timing=True):
     if after.motion is not None:  # the whole cell's motion along the visiting order
         L.append(f"Motion (every station in visiting order): {after.motion_summary()}")
         L.append("")
+    L.extend(_cell_tolerance_lines(cell, after))
     L.append("## Solver")
     L.append("")
     obj = _objective(r)

@@ -80,6 +80,8 @@ __all__ = [
     "optimize_cell_auto",
     "cell_motion",
     "station_grid",
+    "FrameErrors",
+    "fixed_problem",
 ]
 
 
@@ -255,6 +257,7 @@ class CellProblem(Problem):
         tolerance=None,
         continuity=False,
         visit=None,
+        base_tolerance=None,
     ):
         if not stations:
             raise ValueError("a cell needs at least one station")
@@ -277,6 +280,9 @@ class CellProblem(Problem):
         #: ``(6,)`` (m, rad) or None: the frame error every station must survive, each station's
         #: frame moved alone (:func:`_tolerance_stage`; ``self.tolerance`` stays None, see above)
         self.station_tolerance = None if tolerance is None else np.asarray(tolerance, dtype=float).reshape(6)
+        #: ``(6,)`` (m, rad) or None: the error of the robot base's placement the cell must survive
+        #: (``base: tolerance``; every station moves with respect to the base; :class:`FrameErrors`)
+        self.base_tolerance = None if base_tolerance is None else np.asarray(base_tolerance, dtype=float).reshape(6)
         self._base_args = (np.asarray(base_p0, dtype=float), tuple(int(i) for i in base_free), base_bounds)
         base_free = tuple(int(i) for i in base_free)
         base = BasePose(base_p0, base_free, np.reshape(base_bounds, (len(base_free), 2)), angle_scale)
@@ -448,6 +454,7 @@ class CellProblem(Problem):
             tolerance=self.station_tolerance,
             continuity=continuity,
             visit=visit,
+            base_tolerance=self.base_tolerance,
         )
 
     def with_configurations(self, configurations):
@@ -614,6 +621,8 @@ class CellResult:
     choice: object = None
     #: per station its placement tolerance (``cellplace.cell.station_tolerances``), if asked for
     tolerances: list = dataclasses.field(default_factory=list)
+    #: the robot base's placement tolerance (``cellplace.cell.base_tolerance``), if asked for
+    base_tolerance: dict | None = None
 
 
 def optimize_cell(
@@ -641,7 +650,7 @@ def optimize_cell(
         res = _design_stage(problem, first, solver, objective, maxiter, progress) if first.feasible else first
     else:
         res = optimize(problem, **kw)
-    if problem.station_tolerance is not None and res.feasible:
+    if (problem.station_tolerance is not None or problem.base_tolerance is not None) and res.feasible:
         res = _tolerance_stage(problem, res, solver, objective, maxiter, progress)
     base, stations = problem.frames_at(res.x)
     per = problem.station_status(res.x)
@@ -710,38 +719,353 @@ def _next_stage(problem, first, obj, rec, t0, x, exact, status, phases, phase_re
     )
 
 
-def _stacked_allowances(problem, x, delta, q_ref, second=None):
+def _stacked_allowances(problem, x, delta, q_ref, second=None, base=None):
     """Per station :func:`~cellplace.optimize.tolerance.allowances` of its own frame error
-    (:meth:`CellProblem.station_problem`), stacked over the poses; ``second`` the list of
-    per-station records whose second-order parts are reused. Returns ``(stacked, parts)``."""
+    ``delta`` (:meth:`CellProblem.station_problem`), stacked over the poses, and with ``base``
+    (the base's error) every pose's allowance for it (:meth:`FrameErrors.allowances`, the
+    derivatives through ``base2world``): per pose and quantity the larger of the two (the two
+    errors are checked apart, each alone). ``second`` the record of an earlier call whose
+    second-order parts are reused. Returns ``(stacked, record)``."""
     from .tolerance import Allowances, allowances
 
-    parts = []
-    for i, sl in enumerate(problem.slices):
-        ref = None if q_ref is None else q_ref[sl]
-        prev = None if second is None else second[i]
-        parts.append(allowances(problem.station_problem(x, i), np.zeros(0), delta, ref, prev))
     fields = [f.name for f in dataclasses.fields(Allowances)]
-    return Allowances(**{f: np.concatenate([getattr(p, f) for p in parts]) for f in fields}), parts
+    parts, out = [], None
+    if delta is not None:
+        for i, sl in enumerate(problem.slices):
+            ref = None if q_ref is None else q_ref[sl]
+            prev = None if second is None else second[0][i]
+            parts.append(allowances(problem.station_problem(x, i), np.zeros(0), delta, ref, prev))
+        out = Allowances(**{f: np.concatenate([getattr(p, f) for p in parts]) for f in fields})
+    b = None
+    if base is not None:
+        b = FrameErrors(problem, x).allowances(base, q_ref, None if second is None else second[1])
+        out = b if out is None else Allowances(**{f: np.maximum(getattr(out, f), getattr(b, f)) for f in fields})
+    return out, (parts, b)
 
 
-def tolerance_checks(problem, x, delta):
-    """Per station the exact check of ``delta`` (:func:`~cellplace.optimize.tolerance.check_tolerance`)
-    at ``x``, its frame moved alone."""
-    from .tolerance import check_tolerance
+def tolerance_checks(problem, x, delta, base=None):
+    """``[(name, ToleranceCheck)]``: per station (stacking order) the exact check of ``delta``
+    at ``x``, its frame moved alone, and with ``base`` the base's (:class:`FrameErrors`: the
+    whole cell's motion re-checked at every frame)."""
+    out = []
+    if delta is not None:
+        out += [(st.name, FrameErrors(problem, x, i).check(delta)) for i, st in enumerate(problem.stations)]
+    if base is not None:
+        out.append(("base", FrameErrors(problem, x).check(base)))
+    return out
 
-    return [check_tolerance(problem.station_problem(x, i), np.zeros(0), delta) for i in range(len(problem.stations))]
+
+# --------------------------------------------------------------------------------------
+# frame errors of a cell: the robot base (every station together) or one station alone
+
+
+#: frames of a tolerance check in its first block (the nominal one and the likeliest failures)
+FIRST_BLOCK = 17
+
+
+def _p6(frame) -> np.ndarray:
+    xyz, abc = tf.xyzabc_from_frame(frame)
+    return np.concatenate([xyz, abc])
+
+
+def fixed_problem(problem, base2world, station2world):
+    """``problem`` with every frame fixed at ``base2world`` and ``station2world`` (stacking
+    order; every station absolute, no variables), its constraints, motion and tolerances
+    kept: the checks of a result's frames (``cellplace.cell.station_tolerances``)."""
+    specs = [
+        dataclasses.replace(st, p0=_p6(S), free=(), bounds=None, parent=None)
+        for st, S in zip(problem.stations, station2world)
+    ]
+    return CellProblem(
+        problem.robot,
+        problem.tool,
+        _p6(base2world),
+        (),
+        np.zeros((0, 2)),
+        specs,
+        angle_scale=problem.angle_scale,
+        min_margin=problem.min_margin,
+        smoothing=problem.smoothing,
+        gradients=problem.gradients,
+        fd_step=problem.fd_step,
+        limits=problem.limits,
+        tolerance=problem.station_tolerance,
+        continuity=problem.continuity,
+        visit=problem.visit,
+        base_tolerance=problem.base_tolerance,
+    )
+
+
+class FrameErrors:
+    """The exact check of the cell ``problem`` at ``x`` with one frame moved by errors
+    ``delta`` of its six parameters (m, rad): the robot base (``station=None``, an AGV's or a
+    pedestal's placement: every station moves with respect to the base) or station
+    ``station``'s frame alone (the base and the other stations where they are; a station
+    ``relative_to`` it stays). Per perturbed frame, every moved pose by the exact check
+    (reach, joint limits, ``min_margin``: :func:`~cellplace.optimize.tolerance.pose_slacks`),
+    the moved stations' cell constraints (table, keep-out, floor, the design keys; not
+    ``station_gap``) and, with ``problem.motion``, the **whole cell one motion**: every station's
+    poses in the visiting order, the transfers from one station to the next included
+    (:func:`~cellplace.optimize.continuity.motion_ok_many`, vectorised over the frames; the
+    poses that do not move keep their joints at ``x``). The moved block's parameters are the
+    free variables of a copy of the cell (:attr:`sub`, every frame absolute), so its
+    derivatives are the stacked Jacobian's: through ``base2world`` for the base
+    (:meth:`BasePose.tangents`)."""
+
+    def __init__(self, problem, x, station=None):
+        self.problem, self.station = problem, station
+        base, frames = problem.frames_at(x)
+        n = len(problem.stations)
+        self.moved = list(range(n)) if station is None else [int(station)]
+        specs = [
+            dataclasses.replace(
+                problem.stations[k],
+                p0=_p6(frames[k]),
+                free=() if station is None else tuple(range(6)),
+                bounds=None,
+                parent=None,
+            )
+            for k in self.moved
+        ]
+        limits = None if problem.limits is None else problem.limits.subset(self.moved)
+        bfree = tuple(range(6)) if station is None else ()
+        self.sub = CellProblem(
+            problem.robot,
+            problem.tool,
+            _p6(base),
+            bfree,
+            np.tile([-np.inf, np.inf], (len(bfree), 1)),
+            specs,
+            angle_scale=problem.angle_scale,
+            min_margin=problem.min_margin,
+            smoothing=None,
+            limits=limits,
+        )
+        self.p = _p6(base) if station is None else _p6(frames[station])
+        self.q0 = problem._exact_one(x)[2].q  # (N, 6) every pose's joints at x (the ones not moved)
+        # the per-pose slacks' problem (tolerance.pose_slacks): joints with min_margin, reach
+        from types import SimpleNamespace
+
+        self._plain = SimpleNamespace(robot=problem.robot, min_margin=problem.min_margin, reach_margin=0.0)
+        self._plain.min_elbow = self._plain.min_wrist = 0.0
+        self._model = None
+
+    @property
+    def name(self):
+        return "base" if self.station is None else self.problem.stations[self.station].name
+
+    def _locate(self, pose):
+        """``(station index, pose in that station)`` of a stacked pose of ``problem``."""
+        for k, sl in enumerate(self.problem.slices):
+            if sl.start <= pose < sl.stop:
+                return k, pose - sl.start
+        return 0, pose
+
+    def frames_ok(self, D):
+        """``(ok (M,), failure)`` for the errors ``D`` ``(M, 6)``: each frame's verdict and the
+        failure record of the first failing one (None if all pass): ``{station, pose, what,
+        joint, delta}`` (``station`` the stacking index of the failing pose's station, ``pose``
+        its index there; ``what``/``joint`` as :class:`~cellplace.optimize.tolerance.ToleranceCheck`'s)."""
+        from .continuity import motion_ok_many
+        from .tolerance import CELL_FAILURES, FAILURES, _failure, _motion_failure, pose_slacks
+
+        P = self.problem
+        D = np.atleast_2d(np.asarray(D, dtype=float))
+        M = D.shape[0]
+        oks, (results, slacks) = self.sub._exact_many(self.p + D, margin=np.full(6, -np.inf))
+        Q = np.broadcast_to(self.q0, (M, *self.q0.shape)).copy()
+        ok = np.ones(M, dtype=bool)
+        S = []
+        for j, k in enumerate(self.moved):
+            n = P.slices[k].stop - P.slices[k].start
+            s = pose_slacks(self._plain, results[j]).reshape(M, n, -1)
+            S.append(s)
+            ok &= oks[j].all(axis=1) & (s >= 0).all(axis=(1, 2))
+            Q[:, P.slices[k]] = results[j].q.reshape(M, n, 6)
+        if P.motion is not None and ok.any():
+            idx = np.flatnonzero(ok)
+            ok[idx] = motion_ok_many(P, Q[idx])
+        if ok.all():
+            return ok, None
+        f = int(np.argmin(ok))
+        for j, k in enumerate(self.moved):  # a pose's own check first (reach, joints)
+            if (S[j][f] < 0).any():
+                return ok, dict(_failure(self._plain, S[j][f], D[f]), station=k)
+        for j, k in enumerate(self.moved):  # then the cell constraints (and the design keys)
+            if oks[j][f].all():
+                continue
+            worst = None
+            for key in ("table", "keepout", "elbow", "wcp", "design"):
+                v = (slacks or {}).get(key, [None] * len(self.moved))[j]
+                if v is None:
+                    continue
+                v = np.asarray(v, dtype=float)[f]
+                m = float(np.min(v))
+                if m < 0 and (worst is None or m < worst[0]):
+                    worst = (m, key, int(np.argmin(v)) if np.ndim(v) else 0)
+            if worst is not None:
+                _, key, pose = worst
+                what, joint = CELL_FAILURES.get(key), None
+                if key == "design":  # named by the design key that fails
+                    col = int(
+                        np.argmin(pose_slacks(P.limits._design(P.robot), results[j])[:, 7:].reshape(M, -1, 3)[f, pose])
+                    )
+                    what = FAILURES[7 + col]
+                return ok, {"pose": pose, "what": what, "joint": joint, "delta": D[f].copy(), "station": k}
+        rec = _motion_failure(P, Q[f : f + 1], D[f : f + 1])  # the whole cell's motion breaks
+        if rec is None:  # a cell constraint within its 1e-9 rounding (kept honest: named as such)
+            return ok, {
+                "pose": 0,
+                "what": "cell constraint",
+                "joint": None,
+                "delta": D[f].copy(),
+                "station": self.moved[0],
+            }
+        k, pose = self._locate(rec["pose"])
+        return ok, dict(rec, station=k, pose=pose)
+
+    def check(self, delta, samples=None, seed=0):
+        """:class:`~cellplace.optimize.tolerance.ToleranceCheck` of ``|delta_i| <= Delta_i``: the
+        frame at ``x``, the 64 corners of the box of errors and ``samples`` (default
+        :data:`~cellplace.optimize.tolerance.VERIFY_SAMPLES`) seeded uniform samples (frames
+        that coincide checked once), all in blocks of about ``CHECK_BLOCK`` poses."""
+        from .tolerance import CHECK_BLOCK, VERIFY_SAMPLES, ToleranceCheck, _linear_slack, unit_samples
+
+        samples = VERIFY_SAMPLES if samples is None else samples
+        D = np.unique(unit_samples(samples, seed) * np.asarray(delta, dtype=float), axis=0)
+        if D.shape[0] > 1:  # likeliest failure first (the first-order model): a failing check stops early
+            D = D[np.argsort(_linear_slack(self._plain, self.model(), D), kind="stable")]
+        D = np.vstack([np.zeros(6), D])
+        per = max(1, CHECK_BLOCK // max(self.problem.n_poses, 1))
+        a = 0
+        for b in [min(FIRST_BLOCK, D.shape[0]), *range(FIRST_BLOCK + per, D.shape[0] + per, per)]:
+            if b <= a:
+                continue
+            ok, failure = self.frames_ok(D[a:b])
+            if failure is not None:
+                return ToleranceCheck(False, int(D.shape[0]), failure)
+            a = b
+        return ToleranceCheck(True, int(D.shape[0]), None)
+
+    def model(self):
+        """The :meth:`sensitivity` at ``x`` (cached): it orders the frames of a check."""
+        if self._model is None:
+            self._model = self.sensitivity()
+        return self._model
+
+    def sensitivity(self, reference=None):
+        """The moved poses' :class:`~cellplace.optimize.tolerance.Sensitivity` w.r.t. the block's
+        six parameters (exact transform; the stacked Jacobian of :attr:`sub`)."""
+        from .tolerance import Sensitivity, _dr, _dsin5
+
+        ref = None if reference is None else np.concatenate([reference[self.problem.slices[k]] for k in self.moved])
+        res, _ = self.sub.evaluate(self.p, smoothing=None, derivatives=True, reference=ref)
+        r, dr = _dr(self.sub, res)
+        return Sensitivity(res.q, res.dq, r, dr, res.axis1_gap, res.daxis1_gap, res.sin_q5, _dsin5(self.sub, res))
+
+    def held(self, ratio=None, samples=None, seed=0, resolution=1e-6, rel_resolution=1e-3, t_max=None):
+        """The largest uniform tolerance (m, ``ratio`` rad per m for the angles) this frame
+        holds: :class:`~cellplace.optimize.tolerance.HeldTolerance`, as
+        :func:`~cellplace.optimize.tolerance.held_tolerance` finds it (bracketed around the
+        first-order prediction, then bisection with the exact :meth:`check` at every step)."""
+        from .tolerance import RATIO, REPORT_SAMPLES, T_MAX, HeldTolerance, _linear_slack, uniform_delta, unit_samples
+
+        ratio = RATIO if ratio is None else ratio
+        samples = REPORT_SAMPLES if samples is None else samples
+        t_max = T_MAX if t_max is None else t_max
+        n_frames = int(unit_samples(samples, seed).shape[0]) + 1
+        c0 = self.check(np.zeros(6), 0, seed)
+        checks = 1
+        if not c0.held:
+            return HeldTolerance(0.0, 0.0, c0.failure, checks, ratio, n_frames)
+        model = self.model()
+
+        def at(t):
+            nonlocal checks
+            checks += 1
+            return self.check(uniform_delta(t, ratio), samples, seed)
+
+        corners = unit_samples(0) * uniform_delta(1.0, ratio)
+        base = _linear_slack(self._plain, model, np.zeros((1, 6)))[0]
+        drop = base - _linear_slack(self._plain, model, corners * 1e-3).min()
+        t = min(max(base / drop * 1e-3, 1e-6), t_max) if drop > 0 and np.isfinite(base) else min(1e-3, t_max)
+        lo, hi, fail = 0.0, None, None
+        c = at(t)
+        if c.held:
+            lo = t
+            while lo < t_max:
+                t = min(1.5 * lo, t_max)
+                c = at(t)
+                if not c.held:
+                    hi, fail = t, c.failure
+                    break
+                lo = t
+            if hi is None:
+                return HeldTolerance(lo, None, None, checks, ratio, n_frames)
+        else:
+            hi, fail = t, c.failure
+            while hi > resolution:
+                t = hi / 1.5
+                c = at(t)
+                if c.held:
+                    lo = t
+                    break
+                hi, fail = t, c.failure
+        while hi - lo > max(resolution, rel_resolution * lo):
+            mid = 0.5 * (lo + hi)
+            c = at(mid)
+            if c.held:
+                lo = mid
+            else:
+                hi, fail = mid, c.failure
+        return HeldTolerance(lo, hi, fail, checks, ratio, n_frames)
+
+    def allowances(self, delta, reference=None, second=None):
+        """:class:`~cellplace.optimize.tolerance.Allowances` of the moved poses for the frame
+        error ``delta`` (as :func:`~cellplace.optimize.tolerance.allowances`: first order from
+        the block's derivatives, the second-order remainder measured at the 64 corners and
+        doubled; ``second`` an earlier record whose remainder is reused)."""
+        from .. import kinematics as kin_
+        from .tolerance import Allowances, _radius, unit_samples
+
+        delta = np.asarray(delta, dtype=float)
+        s = self.sensitivity(reference)
+        aq = np.einsum("i,inj->nj", delta, np.abs(s.dq))
+        ar = np.einsum("i,in->n", delta, np.abs(s.dr))
+        ag = np.einsum("i,in->n", delta, np.abs(s.dgap))
+        aw = np.einsum("i,in->n", delta, np.abs(s.dsin5))
+        if second is not None:
+            return Allowances(aq, ar, ag, aw, second.q2, second.r2, second.gap2, second.sin52)
+        D = unit_samples(0) * delta
+        _, (results, _) = self.sub._exact_many(self.p + D, margin=np.full(6, -np.inf))
+        C = D.shape[0]
+        q = np.concatenate([r.q.reshape(C, -1, 6) for r in results if r is not None], axis=1)
+        cos_e = np.concatenate([r.cos_elbow.reshape(C, -1) for r in results if r is not None], axis=1)
+        gap = np.concatenate([r.axis1_gap.reshape(C, -1) for r in results if r is not None], axis=1)
+        sin5 = np.concatenate([r.sin_q5.reshape(C, -1) for r in results if r is not None], axis=1)
+        out = np.concatenate([r.status.reshape(C, -1) for r in results if r is not None], axis=1) == kin_.OUT_OF_REACH
+        dq = np.remainder(q - (s.q[None] + np.einsum("ci,inj->cnj", D, s.dq)) + np.pi, 2 * np.pi) - np.pi
+        er = _radius(self.sub, cos_e) - (s.r[None] + D @ s.dr)
+        eg = gap - (s.gap[None] + D @ s.dgap)
+        ew = sin5 - (s.sin5[None] + D @ s.dsin5)
+        mask = ~out
+        q2 = 2 * np.max(np.where(mask[..., None], np.abs(dq), 0.0), axis=0)
+        w2 = 2 * np.max(np.where(mask, np.abs(ew), 0.0), axis=0)
+        return Allowances(aq, ar, ag, aw, q2, 2 * np.max(np.abs(er), axis=0), 2 * np.max(np.abs(eg), axis=0), w2)
 
 
 def _tolerance_stage(problem, first, solver, objective, maxiter, progress):
-    """The objective's phase with room for ``problem.station_tolerance`` at every station, as a
-    job's (:mod:`cellplace.optimize.fixedpoint`): the allowances of each station's own frame
-    error held fixed in one solve and recomputed at its end until the layout moves less than
-    :data:`~cellplace.optimize.fixedpoint.FP_STEP`, then the exact check per station at the
-    corners and samples of the error; if one fails, the second-order part is doubled and the
-    loop runs again (:data:`~cellplace.optimize.fixedpoint.TIGHTEN` attempts). The last
-    exactly feasible layout is kept (``first`` if none); ``tolerance_check`` of the result
-    says whether every station holds the error."""
+    """The objective's phase with room for ``problem.station_tolerance`` at every station and
+    ``problem.base_tolerance`` of the base, as a job's (:mod:`cellplace.optimize.fixedpoint`):
+    the allowances of each station's own frame error and of the base's (per pose the larger)
+    held fixed in one solve and recomputed at its end until the layout moves less than
+    :data:`~cellplace.optimize.fixedpoint.FP_STEP`, then the exact check per station and of
+    the base at the corners and samples of the error (the whole cell's motion included:
+    :class:`FrameErrors`); if one fails, the second-order part is doubled and the loop runs
+    again (:data:`~cellplace.optimize.fixedpoint.TIGHTEN` attempts). The last exactly
+    feasible layout is kept (``first`` if none); ``tolerance_check`` of the result says
+    whether every station and the base hold their errors (its failure names the station:
+    ``station`` the stacking index, ``frame`` the moved frame, a station's name or ``base``)."""
     import time
 
     from . import objectives as objs
@@ -751,18 +1075,18 @@ def _tolerance_stage(problem, first, solver, objective, maxiter, progress):
     from .tolerance import ToleranceCheck, TolerantMargins
 
     t0 = time.perf_counter()
-    delta = problem.station_tolerance
+    delta, base = problem.station_tolerance, problem.base_tolerance
     obj = objs.get(objective)
     rec = Recorder(5 * maxiter, progress)
     x, q_ref = first.x, problem.exact(first.x)[3]
-    phases, factor, checks = [], 1.0, tolerance_checks(problem, first.x, delta)
+    phases, factor, checks = [], 1.0, tolerance_checks(problem, first.x, delta, base)
     best_x, converged = first.x, bool(first.success)
     for _attempt in range(TIGHTEN):
-        if all(c.held for c in checks) or rec.exhausted:
+        if all(c.held for _, c in checks) or rec.exhausted:
             break
         second = None
         for _rnd in range(FP_ROUNDS):
-            allow, second = _stacked_allowances(problem, x, delta, q_ref, second)
+            allow, second = _stacked_allowances(problem, x, delta, q_ref, second, base)
             ph, exact = criterion_phase(
                 problem, obj, x, q_ref, solver, maxiter, rec, extra=[TolerantMargins(allow, factor)]
             )
@@ -774,7 +1098,7 @@ def _tolerance_stage(problem, first, solver, objective, maxiter, progress):
             best_x, converged = x.copy(), ph.converged
             if step < FP_STEP or rec.exhausted:
                 break
-        checks = tolerance_checks(problem, best_x, delta)
+        checks = tolerance_checks(problem, best_x, delta, base)
         factor *= 2.0
         x, q_ref = best_x, problem.exact(best_x)[3]
     x = problem.wrap_angles(best_x)
@@ -783,10 +1107,10 @@ def _tolerance_stage(problem, first, solver, objective, maxiter, progress):
         status = rs.CONVERGED if converged and not rec.exhausted else (rs.BUDGET if rec.exhausted else rs.NOT_CONVERGED)
     else:  # cannot happen (best_x passed the exact check), kept honest
         status = rs.INFEASIBLE
-    checks = tolerance_checks(problem, x, delta)
-    held = all(c.held for c in checks)
-    failure = next((c.failure for c in checks if not c.held), None)
-    n_frames = sum(c.n_frames for c in checks)
+    checks = tolerance_checks(problem, x, delta, base)
+    held = all(c.held for _, c in checks)
+    failure = next((dict(c.failure, frame=name) for name, c in checks if not c.held), None)
+    n_frames = sum(c.n_frames for _, c in checks)
     records = list(first.phases) + [dict(p.as_dict(), stage="tolerance") for p in phases]
     return _next_stage(
         problem,
@@ -799,7 +1123,7 @@ def _tolerance_stage(problem, first, solver, objective, maxiter, progress):
         status,
         records,
         phases,
-        tolerance_requested=delta.copy(),
+        tolerance_requested=(delta if delta is not None else base).copy(),
         tolerance_check=ToleranceCheck(held, n_frames, failure),
     )
 

@@ -193,7 +193,8 @@ def continuity_rows(problem, res, derivatives=True, allow=None, rows=None):
 
     ``allow`` ``(N, 6)`` (rad, optional): per pose the worst-case change of each joint under
     a frame error (:mod:`.tolerance`): the chart rows keep it from the stop (``H - allow``,
-    as the tolerant limit rows) and the travel rows from ``TRAVEL`` (``T - allow_a - allow_b``).
+    as the tolerant limit rows), the travel rows from ``TRAVEL`` (``T - allow_a - allow_b``) and
+    a cell's transfer rows from ``TRANSFER`` (``S - allow_a - allow_b``).
 
     ``rows`` (indices into ``g``, with ``derivatives``): the Jacobian of those rows only,
     ``(len(rows), k)`` in their order -- the same bits as ``J[rows]`` of the full Jacobian
@@ -266,10 +267,11 @@ def continuity_rows(problem, res, derivatives=True, allow=None, rows=None):
         order = np.arange(q.shape[0]) if pairs.order is None else pairs.order
         ta, tb, nj = order[transfers - 1], order[transfers], joints[narrow]
         d = _in_limits(q[tb][:, nj], mid[nj]) - _in_limits(q[ta][:, nj], mid[nj])
-        gs.append(((TRANSFER * TRANSFER - d * d) / (2 * TRANSFER)).ravel())
+        S = _transfer_bound(allow, ta, tb, nj)
+        gs.append(((S * S - d * d) / (2 * S)).ravel())
         if derivatives:
             dd = dq[:, tb][:, :, nj] - dq[:, ta][:, :, nj]
-            Js.append((-(d / TRANSFER)[None] * dd).reshape(dq.shape[0], -1).T)
+            Js.append((-(d / S)[None] * dd).reshape(dq.shape[0], -1).T)
     g = np.concatenate(gs)
     if subset:
         return g, _rows_jacobian(problem, res, np.asarray(rows, dtype=int), chart, allow)
@@ -347,8 +349,18 @@ def _rows_jacobian(problem, res, rows, chart, allow=None):
             ta, tb, jn = order[transfers[si] - 1], order[transfers[si]], nn[jj]
             d = _in_limits(q[tb, jn], mid[jn]) - _in_limits(q[ta, jn], mid[jn])
             dd = dq[:, tb, jn] - dq[:, ta, jn]
-            J[sel] = (-(d / TRANSFER)[None] * dd).T
+            S = TRANSFER if allow is None else np.maximum(TRANSFER - allow[ta, jn] - allow[tb, jn], 1e-6)
+            J[sel] = (-(d / S)[None] * dd).T
     return J
+
+
+def _transfer_bound(allow, ta, tb, nj):
+    """The transfer rows' bound ``S`` (rad): :data:`TRANSFER`, less the joint allowances of both
+    poses of the step under a frame error (``allow`` ``(N, 6)``, :mod:`.tolerance`; cells:
+    ``cellplace.optimize.cell.FrameErrors``) as the travel rows' (``S - allow_a - allow_b``)."""
+    if allow is None:
+        return TRANSFER
+    return np.maximum(TRANSFER - allow[ta][:, nj] - allow[tb][:, nj], 1e-6)
 
 
 def motion_ok(problem, q):

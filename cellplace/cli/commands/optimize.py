@@ -245,7 +245,7 @@ def _optimize_cell(
     stations' frames free as the job says; the exact check per station decides. The sequence is
     :func:`cellplace.batch.run_cell_optimize` (the same in a batch)."""
     from ...batch import refuse_cell_options, run_cell_optimize
-    from ...cell import base_line, motion_line, station_line
+    from ...cell import base_line, base_tolerance_line, motion_line, station_line
     from ...units import m_to_mm
 
     refuse_cell_options(cell, config, objective, search, export_formats, update)
@@ -281,6 +281,9 @@ def _optimize_cell(
             + f": {before.n_feasible}/{before.n} poses feasible"
         )
         click.echo("optimal " + base_line(out.base2world, cell.base_variables))
+        if after.base_tolerance:  # base: tolerance, the whole cell moved with the base
+            req = after.base_tolerance["requested"]
+            click.secho(base_tolerance_line(after), fg="red" if req is not None and not req.held else None)
         for i in cell.visit:
             click.secho(station_line(after, i), fg="green" if after.verified[i] else "red")
             if not after.verified[i]:
