@@ -563,13 +563,14 @@ def station_job(cell, i, base2world, station2world, configuration=None):
     return job
 
 
-def _frame_errors(cell, base2world, station2world, configurations, station):
-    """The :class:`~cellplace.optimize.cell.FrameErrors` of the cell at these frames: the base
-    (``station`` None) or station ``station`` moved."""
+def _frame_errors(cell, base2world, station2world, configurations, stations):
+    """The :class:`~cellplace.optimize.cell.FrameErrors` of the cell at these frames, one per
+    entry of ``stations``: the base (None) or that station moved."""
     from .optimize.cell import FrameErrors, fixed_problem
 
     problem = fixed_problem(cell_problem(cell, configurations), base2world, station2world)
-    return FrameErrors(problem, problem.start(), station)
+    x = problem.start()
+    return [FrameErrors(problem, x, i) for i in stations]
 
 
 def _tolerance_record(errors, requested):
@@ -588,10 +589,8 @@ def station_tolerances(cell, base2world, station2world, configurations):
     joints, reach, ``min_margin``, the design keys, table, keep-out and floor, and the whole
     cell's motion, the transfers to the stations before and after it included; not the
     separation of the stations). A failure names its ``station`` (stacking index) and pose."""
-    return [
-        _tolerance_record(_frame_errors(cell, base2world, station2world, configurations, i), cell.optimize.tolerance)
-        for i in range(len(cell.stations))
-    ]
+    errors = _frame_errors(cell, base2world, station2world, configurations, range(len(cell.stations)))
+    return [_tolerance_record(e, cell.optimize.tolerance) for e in errors]
 
 
 def base_tolerance(cell, base2world, station2world, configurations):
@@ -599,7 +598,8 @@ def base_tolerance(cell, base2world, station2world, configurations):
     :func:`station_tolerances`): ``base2world`` moved by the error, every station with it,
     the whole cell checked exactly at every frame (every pose, the cell constraints, the
     whole motion); ``requested`` the check of ``base: tolerance`` or None."""
-    return _tolerance_record(_frame_errors(cell, base2world, station2world, configurations, None), cell.base_tolerance)
+    (errors,) = _frame_errors(cell, base2world, station2world, configurations, [None])
+    return _tolerance_record(errors, cell.base_tolerance)
 
 
 # --------------------------------------------------------------------------------------

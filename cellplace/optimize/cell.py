@@ -55,6 +55,7 @@ SI units (m, rad); no I/O, no cellplace.units.
 from __future__ import annotations
 
 import dataclasses
+import functools
 from collections.abc import Sequence
 
 import numpy as np
@@ -763,6 +764,16 @@ def tolerance_checks(problem, x, delta, base=None):
 FIRST_BLOCK = 17
 
 
+@functools.lru_cache(maxsize=16)
+def _unit_samples(samples, seed):
+    """:func:`~cellplace.optimize.tolerance.unit_samples`, computed once per ``(samples, seed)`` (read-only)."""
+    from .tolerance import unit_samples
+
+    out = unit_samples(samples, seed)
+    out.flags.writeable = False
+    return out
+
+
 def _p6(frame) -> np.ndarray:
     xyz, abc = tf.xyzabc_from_frame(frame)
     return np.concatenate([xyz, abc])
@@ -929,10 +940,10 @@ class FrameErrors:
         frame at ``x``, the 64 corners of the box of errors and ``samples`` (default
         :data:`~cellplace.optimize.tolerance.VERIFY_SAMPLES`) seeded uniform samples (frames
         that coincide checked once), all in blocks of about ``CHECK_BLOCK`` poses."""
-        from .tolerance import CHECK_BLOCK, VERIFY_SAMPLES, ToleranceCheck, _linear_slack, unit_samples
+        from .tolerance import CHECK_BLOCK, VERIFY_SAMPLES, ToleranceCheck, _linear_slack
 
         samples = VERIFY_SAMPLES if samples is None else samples
-        D = np.unique(unit_samples(samples, seed) * np.asarray(delta, dtype=float), axis=0)
+        D = np.unique(_unit_samples(int(samples), int(seed)) * np.asarray(delta, dtype=float), axis=0)
         if D.shape[0] > 1:  # likeliest failure first (the first-order model): a failing check stops early
             D = D[np.argsort(_linear_slack(self._plain, self.model(), D), kind="stable")]
         D = np.vstack([np.zeros(6), D])
@@ -967,57 +978,72 @@ class FrameErrors:
         """The largest uniform tolerance (m, ``ratio`` rad per m for the angles) this frame
         holds: :class:`~cellplace.optimize.tolerance.HeldTolerance`, as
         :func:`~cellplace.optimize.tolerance.held_tolerance` finds it (bracketed around the
-        first-order prediction, then bisection with the exact :meth:`check` at every step)."""
-        from .tolerance import RATIO, REPORT_SAMPLES, T_MAX, HeldTolerance, _linear_slack, uniform_delta, unit_samples
+        first-order prediction, then bisection with the exact :meth:`check` at every step),
+        the steps first with the 64 corners alone, then ``held`` verified with the corners and
+        ``samples`` seeded samples (a failure there: the search again with all of them, below
+        it). So at ``held`` every frame of the full set passes and at ``beyond`` one fails."""
+        from .tolerance import RATIO, REPORT_SAMPLES, T_MAX, HeldTolerance, _linear_slack, uniform_delta
 
         ratio = RATIO if ratio is None else ratio
         samples = REPORT_SAMPLES if samples is None else samples
         t_max = T_MAX if t_max is None else t_max
-        n_frames = int(unit_samples(samples, seed).shape[0]) + 1
+        n_frames = int(_unit_samples(int(samples), int(seed)).shape[0]) + 1
         c0 = self.check(np.zeros(6), 0, seed)
         checks = 1
         if not c0.held:
             return HeldTolerance(0.0, 0.0, c0.failure, checks, ratio, n_frames)
         model = self.model()
 
-        def at(t):
+        def at(t, n):
             nonlocal checks
             checks += 1
-            return self.check(uniform_delta(t, ratio), samples, seed)
+            return self.check(uniform_delta(t, ratio), n, seed)
 
-        corners = unit_samples(0) * uniform_delta(1.0, ratio)
+        def down(hi, fail, n):  # from a failing hi down by /1.5 until one holds: (lo, hi, fail)
+            while hi > resolution:
+                t = hi / 1.5
+                c = at(t, n)
+                if c.held:
+                    return t, hi, fail
+                hi, fail = t, c.failure
+            return 0.0, hi, fail
+
+        def bisect(lo, hi, fail, n):
+            while hi - lo > max(resolution, rel_resolution * lo):
+                mid = 0.5 * (lo + hi)
+                c = at(mid, n)
+                if c.held:
+                    lo = mid
+                else:
+                    hi, fail = mid, c.failure
+            return lo, hi, fail
+
+        corners = _unit_samples(0, 0) * uniform_delta(1.0, ratio)
         base = _linear_slack(self._plain, model, np.zeros((1, 6)))[0]
         drop = base - _linear_slack(self._plain, model, corners * 1e-3).min()
         t = min(max(base / drop * 1e-3, 1e-6), t_max) if drop > 0 and np.isfinite(base) else min(1e-3, t_max)
         lo, hi, fail = 0.0, None, None
-        c = at(t)
+        c = at(t, 0)
         if c.held:
             lo = t
             while lo < t_max:
                 t = min(1.5 * lo, t_max)
-                c = at(t)
+                c = at(t, 0)
                 if not c.held:
                     hi, fail = t, c.failure
                     break
                 lo = t
-            if hi is None:
-                return HeldTolerance(lo, None, None, checks, ratio, n_frames)
         else:
-            hi, fail = t, c.failure
-            while hi > resolution:
-                t = hi / 1.5
-                c = at(t)
-                if c.held:
-                    lo = t
-                    break
-                hi, fail = t, c.failure
-        while hi - lo > max(resolution, rel_resolution * lo):
-            mid = 0.5 * (lo + hi)
-            c = at(mid)
-            if c.held:
-                lo = mid
-            else:
-                hi, fail = mid, c.failure
+            lo, hi, fail = down(t, c.failure, 0)
+        if hi is not None:
+            lo, hi, fail = bisect(lo, hi, fail, 0)
+        if lo > 0:  # the corners' answer, verified with the samples too
+            c = at(lo, samples)
+            if not c.held:
+                lo, hi, fail = down(lo, c.failure, samples)
+                lo, hi, fail = bisect(lo, hi, fail, samples)
+        if hi is None:
+            return HeldTolerance(lo, None, None, checks, ratio, n_frames)
         return HeldTolerance(lo, hi, fail, checks, ratio, n_frames)
 
     def allowances(self, delta, reference=None, second=None):
@@ -1026,7 +1052,7 @@ class FrameErrors:
         the block's derivatives, the second-order remainder measured at the 64 corners and
         doubled; ``second`` an earlier record whose remainder is reused)."""
         from .. import kinematics as kin_
-        from .tolerance import Allowances, _radius, unit_samples
+        from .tolerance import Allowances, _radius
 
         delta = np.asarray(delta, dtype=float)
         s = self.sensitivity(reference)
@@ -1036,7 +1062,7 @@ class FrameErrors:
         aw = np.einsum("i,in->n", delta, np.abs(s.dsin5))
         if second is not None:
             return Allowances(aq, ar, ag, aw, second.q2, second.r2, second.gap2, second.sin52)
-        D = unit_samples(0) * delta
+        D = _unit_samples(0, 0) * delta
         _, (results, _) = self.sub._exact_many(self.p + D, margin=np.full(6, -np.inf))
         C = D.shape[0]
         q = np.concatenate([r.q.reshape(C, -1, 6) for r in results if r is not None], axis=1)
