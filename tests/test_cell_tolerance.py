@@ -193,6 +193,24 @@ def test_held_base_tolerance_is_the_bisection_boundary_and_names_the_failure():
     assert h.held <= min(t["held"].held for t in out.tolerances) * 1.01
 
 
+def test_cell_constraints_and_design_keys_name_the_failure():
+    """The table (every station's footprint) and min_wrist count in the frame checks: b lies
+    off the table (the base holds nothing: ``table`` at b), a's wrist is 0.09 deg above
+    min_wrist (its tolerance ends there: ``min_wrist`` at a)."""
+    text = TRANSFER.replace(
+        "order: [a, b]", "optimize: {min_wrist: 17.2, table: {rectangle: [[-100, 400], [100, 520]]}}\norder: [a, b]"
+    )
+    cell = _cell(text)
+    frames = [s.job.box2world for s in cell.stations]
+    base = base_tolerance(cell, cell.base2world, frames, [0, 0])["held"]
+    assert base.held == 0 and base.failure["what"] == "table" and base.failure["station"] == 1
+    from cellplace.cell import station_tolerances
+
+    a, b = station_tolerances(cell, cell.base2world, frames, [0, 0])
+    assert 0 < a["held"].held < 1e-3 and a["held"].failure["what"] == "min_wrist" and a["held"].failure["station"] == 0
+    assert b["held"].held == 0 and b["held"].failure["what"] == "table"
+
+
 # -- the whole motion under a station's error ----------------------------------------------
 
 
