@@ -33,8 +33,10 @@ Constraints (``limits``, a :class:`~cellplace.optimize.keepout.StationLimits`): 
 keep-out around axis 1 of the moving base, floor clearance, the stations kept apart
 (``station_gap``) and the design keys, as rows of every phase (the design keys after a
 solve without them, :func:`_design_stage`) and in the exact checks. A requested tolerance
-(``tolerance``, each station's frame moved alone) is designed for by the allowances'
-fixed-point loop (:func:`_tolerance_stage`) and verified per station. ``configuration:
+(``tolerance``, each station's frame moved alone; ``base_tolerance``, the robot base moved
+with every station) is designed for by the allowances' fixed-point loop
+(:func:`_tolerance_stage`) and verified per station and for the base by
+:class:`FrameErrors` (the whole cell's motion re-checked at every perturbed frame). ``configuration:
 auto``: :func:`optimize_cell_auto` (each station screened alone, then every combination of
 the plausible configurations up to :data:`MAX_COMBINATIONS`, else the ranked descent: estimates
 over sampled layouts, a few starts, coordinate descent, at most :data:`AUTO_BUDGET` cell
