@@ -188,12 +188,16 @@ def _chart(problem, q, allow=None):
     return joints, transfers, narrow, c, H, spread < CHART_EPS
 
 
-def continuity_rows(problem, res, derivatives=True, allow=None, rows=None):
+def continuity_rows(problem, res, derivatives=True, allow=None, rows=None, wrist_allow=None):
     """The rows ``g`` ``(M,)`` and their Jacobian ``(M, k)`` (see the module text).
 
     ``allow`` ``(N, 6)`` (rad, optional): per pose the worst-case change of each joint under
     a frame error (:mod:`.tolerance`): the chart rows keep it from the stop (``H - allow``,
     as the tolerant limit rows) and the travel rows from ``TRAVEL`` (``T - allow_a - allow_b``).
+    ``wrist_allow`` ``(A (N,), B (N,))`` (optional, :meth:`.tolerance.Allowances.wrist`): per
+    pose the worst-case change ``A`` of the bend vector ``u`` and its length ``B``, held fixed:
+    a wrist row keeps ``A_a B_b + B_a A_b + A_a A_b`` (the most ``u_a . u_b`` can lose) above
+    ``KAPPA``; its Jacobian is the plain one.
 
     ``rows`` (indices into ``g``, with ``derivatives``): the Jacobian of those rows only,
     ``(len(rows), k)`` in their order -- the same bits as ``J[rows]`` of the full Jacobian
@@ -246,6 +250,9 @@ def continuity_rows(problem, res, derivatives=True, allow=None, rows=None):
     s4, c4, s5, c5 = np.sin(theta[:, 3]), np.cos(theta[:, 3]), np.sin(theta[:, 4]), np.cos(theta[:, 4])
     u = np.stack([s5 * c4, s5 * s4], -1)  # (N, 2)
     dot = np.einsum("ei,ei->e", u[a], u[b])
+    if wrist_allow is not None:  # a frame error's worst case (tolerance), held fixed
+        A, B = wrist_allow
+        dot = dot - (A[a] * B[b] + B[a] * A[b] + A[a] * A[b])
     gs.append((dot - KAPPA) / WRIST_SCALE)
     if derivatives:
         dth = np.einsum("knj,ji->kni", dq, _theta_map(r))  # (k, N, 6)

@@ -82,6 +82,13 @@ TOL_SCREEN = 0.5
 #: joint allowances (:class:`TolerantMargins`); False: the motion is only verified, as before
 #: (kept for comparisons: tests/test_tolerance_motion.py)
 MOTION_ALLOWANCES = True
+#: with MOTION_ALLOWANCES, the wrist rows too keep the worst-case change of ``u_a . u_b``
+#: (:meth:`Allowances.wrist`) above their floor; False: the wrist flips of the perturbed
+#: frames are only verified, as before (kept for comparisons: tests/test_tolerance_motion.py)
+WRIST_ALLOWANCES = True
+#: with MOTION_ALLOWANCES, the joints of more than a turn get chart and travel rows with their
+#: allowances (:func:`wide_rows`); False: their motion is only verified, as before
+WIDE_ROWS = True
 #: what can fail at a pose, in the order of the columns of :func:`pose_slacks`
 FAILURES = (
     "reach",
@@ -463,7 +470,12 @@ def sensitivity(problem, x, reference=None) -> Sensitivity:
 class Allowances:
     """Worst-case changes per pose for a frame error ``Delta``: the first-order part
     ``sum_i |df/dp_i| Delta_i`` and the measured second-order remainder (doubled),
-    for ``q (N, 6)`` (rad), ``r (N,)`` (m), ``gap (N,)`` (m^2), ``sin5 (N,)``."""
+    for ``q (N, 6)`` (rad), ``r (N,)`` (m), ``gap (N,)`` (m^2), ``sin5 (N,)``; and for the
+    wrist's bend vector ``u = sin theta5 (cos theta4, sin theta4)`` (the wrist rows of
+    :mod:`cellplace.optimize.continuity`): ``bend (N,)`` its length ``|u|`` at the point,
+    ``u (N,)`` and ``u2 (N,)`` the two parts of the worst-case ``|u' - u|`` (Euclidean;
+    None: not computed, e.g. a hand-made record, then the wrist rows get no allowance).
+    All per pose, so that a cell stacks its stations' records."""
 
     q: np.ndarray
     r: np.ndarray
@@ -473,6 +485,9 @@ class Allowances:
     r2: np.ndarray
     gap2: np.ndarray
     sin52: np.ndarray
+    bend: np.ndarray | None = None
+    u: np.ndarray | None = None
+    u2: np.ndarray | None = None
 
     def total(self, factor=1.0):
         """``(q, r, gap, sin5)``: first order plus ``factor`` times the second-order part."""
@@ -483,8 +498,18 @@ class Allowances:
             self.sin5 + factor * self.sin52,
         )
 
+    def wrist(self, factor=1.0):
+        """``(A, B)`` per pose for the wrist rows: ``A`` the worst-case change of the bend
+        vector (first order plus ``factor`` times the second-order part), ``B = |u|``; None
+        without them. A close pair's ``u_a . u_b`` then moves by at most
+        ``A_a B_b + B_a A_b + A_a A_b`` (:func:`~cellplace.optimize.continuity.continuity_rows`)."""
+        if self.u is None or self.bend is None:
+            return None
+        return self.u + factor * self.u2, self.bend
+
     def scaled(self, s):
         """For the error ``s Delta``: first order times s, second order times s^2."""
+        has_u = self.u is not None
         return Allowances(
             self.q * s,
             self.r * s,
@@ -494,7 +519,25 @@ class Allowances:
             self.r2 * s * s,
             self.gap2 * s * s,
             self.sin52 * s * s,
+            self.bend,
+            self.u * s if has_u else None,
+            self.u2 * s * s if has_u else None,
         )
+
+
+def _bend(robot, q, dq=None):
+    """The wrist's bend vector ``u (..., 2)`` at joints ``q (..., 6)`` and, with ``dq (k, N, 6)``,
+    its derivatives ``(k, N, 2)`` (as the wrist rows of :func:`~cellplace.optimize.continuity.continuity_rows`)."""
+    from .continuity import _theta_map
+
+    theta = robot.theta_from_q(q)
+    s4, c4, s5, c5 = np.sin(theta[..., 3]), np.cos(theta[..., 3]), np.sin(theta[..., 4]), np.cos(theta[..., 4])
+    u = np.stack([s5 * c4, s5 * s4], -1)
+    if dq is None:
+        return u
+    dth = np.einsum("knj,ji->kni", dq, _theta_map(robot))
+    d4, d5 = dth[..., 3], dth[..., 4]
+    return u, np.stack([c5 * c4 * d5 - s5 * s4 * d4, c5 * s4 * d5 + s5 * c4 * d4], -1)
 
 
 def allowances(problem, x, delta, reference=None, second=None) -> Allowances:
@@ -513,8 +556,12 @@ def allowances(problem, x, delta, reference=None, second=None) -> Allowances:
     ar = np.einsum("i,in->n", delta, np.abs(s.dr))
     ag = np.einsum("i,in->n", delta, np.abs(s.dgap))
     aw = np.einsum("i,in->n", delta, np.abs(s.dsin5))
+    u, du = _bend(problem.robot, s.q, s.dq)  # (N, 2), (6, N, 2)
+    bend = np.hypot(u[:, 0], u[:, 1])
+    au = np.einsum("i,in->n", delta, np.hypot(du[..., 0], du[..., 1]))  # |sum_i du_i d_i| <= sum_i |du_i| Delta_i
     if second is not None:
-        return Allowances(aq, ar, ag, aw, second.q2, second.r2, second.gap2, second.sin52)
+        u2 = second.u2 if second.u2 is not None else np.zeros_like(au)
+        return Allowances(aq, ar, ag, aw, second.q2, second.r2, second.gap2, second.sin52, bend, au, u2)
     # second order: the remainder of the linearisation at the corners (one batched solve)
     D = unit_samples(0)[:] * delta
     C = perturbed_frames(problem, x, D)
@@ -528,6 +575,7 @@ def allowances(problem, x, delta, reference=None, second=None) -> Allowances:
     er = rad - (s.r[None] + D @ s.dr)
     eg = res.axis1_gap.reshape(D.shape[0], n) - (s.gap[None] + D @ s.dgap)
     ew = res.sin_q5.reshape(D.shape[0], n) - (s.sin5[None] + D @ s.dsin5)
+    eu = _bend(problem.robot, q) - (u[None] + np.einsum("ci,ink->cnk", D, du))  # (64, N, 2)
     out = res.status.reshape(D.shape[0], n) == kin.OUT_OF_REACH
     # a corner out of reach has no real joints: its remainder is the largest seen elsewhere
     mask = ~out
@@ -535,11 +583,89 @@ def allowances(problem, x, delta, reference=None, second=None) -> Allowances:
     r2 = 2 * np.max(np.abs(er), axis=0)  # r is defined (the virtual arm's) everywhere
     g2 = 2 * np.max(np.abs(eg), axis=0)
     w2 = 2 * np.max(np.where(mask, np.abs(ew), 0.0), axis=0)
-    return Allowances(aq, ar, ag, aw, q2, r2, g2, w2)
+    u2 = 2 * np.max(np.where(mask, np.hypot(eu[..., 0], eu[..., 1]), 0.0), axis=0)
+    return Allowances(aq, ar, ag, aw, q2, r2, g2, w2, bend, au, u2)
 
 
 # --------------------------------------------------------------------------------------
 # the constraint
+
+
+def _vstack(a, b):
+    from scipy import sparse
+
+    if sparse.issparse(a) or sparse.issparse(b):
+        return sparse.vstack([a, b], format="csr")
+    return np.vstack([a, b])
+
+
+def wide_rows(problem, res, allow):
+    """The motion rows of the joints of more than a turn under a frame error (these have no
+    chart or travel rows in :func:`~cellplace.optimize.continuity.continuity_rows`, whose
+    chart may take another turn): ``(g (M,), J (M, k))``, >= 0 feasible, ``allow (N, 6)`` the
+    joint allowances (:meth:`Allowances.total`), held fixed.
+
+    * **chart** -- every pose: the values unwrapped along the visiting order (short-way steps)
+      and shifted by the whole turns that centre their span on the middle of the range, ``c``,
+      keep ``a_n`` from the stops: ``(A^2 - (c - mid)^2) / (2 A) >= 0``, ``A = H - CHART_EPS -
+      a_n`` (``H`` the half range less the margin). Every frame of the tolerance box then has
+      its values (each within ``a_n`` of ``c``) on one chart inside the limits, which the exact
+      check's chart (:func:`cellplace.continuity.chart`, the fewest forced jumps) finds.
+    * **travel** -- every close pair: ``(T^2 - d^2) / (2 T) >= 0``, ``d`` the short-way step,
+      ``T = WRAP_TRAVEL - CHART_EPS - a_a - a_b``: the check's own threshold for a close pair
+      (a wrap; a wrist flip of q4 or q6 near the straight wrist has the same 90 deg), not the
+      optimiser's 60 deg -- without a tolerance these joints have no travel rows at all, so a
+      tolerance asks only that what the check accepts nominally stay accepted at every frame.
+
+    The rows of a joint whose values spread less than CHART_EPS are constant (as there)."""
+    from .. import continuity as ct
+    from .continuity import CHART_EPS, _wrap
+
+    r = problem.robot
+    pairs = problem.motion
+    joints = np.flatnonzero(r.upper - r.lower > 2 * np.pi + 1e-9)
+    q = res.q
+    n = q.shape[0]
+    diag = getattr(res, "diag", None)
+    if not joints.size or not n:
+        return np.zeros(0), np.zeros((0, res.dq.shape[0]))
+    seq = np.arange(n) if pairs.order is None else np.asarray(pairs.order)
+    mid = 0.5 * (r.upper + r.lower)[joints]
+    H = 0.5 * (r.upper - r.lower)[joints] - problem.joint_margins()[joints] - CHART_EPS
+    ql = q[seq][:, joints]
+    unwrapped = ql[0] + np.concatenate([np.zeros((1, joints.size)), np.cumsum(_wrap(np.diff(ql, axis=0)), axis=0)])
+    centre = 0.5 * (unwrapped.max(axis=0) + unwrapped.min(axis=0))
+    unwrapped -= 2 * np.pi * np.round((centre - mid) / (2 * np.pi))
+    c = ql + 2 * np.pi * np.round((unwrapped - ql) / (2 * np.pi))  # exact equivalents of q: dc = dq
+    still = unwrapped.max(axis=0) - unwrapped.min(axis=0) < CHART_EPS
+    A = np.maximum(H - allow[seq][:, joints], 1e-6)
+    e = c - mid
+    gs = [np.where(still, 0.5 * A, (A * A - e * e) / (2 * A)).ravel()]
+    w = np.where(still, 0.0, -(e / A))
+    Js = [(w[None] * res.dq[:, seq][:, :, joints]).reshape(res.dq.shape[0], -1).T]
+    if diag is not None:
+        Js[-1] = problem.jacobian(Js[-1], np.repeat(seq, joints.size), (w * diag.dq[seq][:, joints]).ravel())
+    a, b = pairs.close[:, 0], pairs.close[:, 1]
+    d = _wrap(q[b][:, joints] - q[a][:, joints])
+    T = np.maximum(ct.WRAP_TRAVEL - CHART_EPS - allow[a][:, joints] - allow[b][:, joints], 1e-6)
+    gs.append(((T * T - d * d) / (2 * T)).ravel())
+    v = -(d / T)
+    Js.append((v[None] * (res.dq[:, b][:, :, joints] - res.dq[:, a][:, :, joints])).reshape(res.dq.shape[0], -1).T)
+    if diag is not None:
+        nj = joints.size
+        Js[-1] = problem.jacobian(
+            Js[-1],
+            np.repeat(b, nj),
+            (v * diag.dq[b][:, joints]).ravel(),
+            np.repeat(a, nj),
+            (-v * diag.dq[a][:, joints]).ravel(),
+        )
+    g = np.concatenate(gs)
+    if diag is not None:
+        from scipy import sparse
+
+        return g, sparse.vstack(Js, format="csr")
+    return g, np.vstack(Js)
 
 
 def _with_t(J, col, epigraph):
@@ -643,9 +769,16 @@ class TolerantMargins:
         if self.covers_motion and getattr(problem, "motion", None) is not None:
             from .continuity import continuity_rows
 
-            gm, motion_J = continuity_rows(problem, res, allow=aq)
+            wrist = self.allow.wrist(self.factor) if WRIST_ALLOWANCES else None
+            gm, motion_J = continuity_rows(problem, res, allow=aq, wrist_allow=wrist)
             gs.append(gm)
             Ts.append(np.zeros(gm.size))
+            if WIDE_ROWS:
+                gw, Jw = wide_rows(problem, res, aq)
+                if gw.size:
+                    gs.append(gw)
+                    Ts.append(np.zeros(gw.size))
+                    motion_J = _vstack(motion_J, Jw)
         g = np.concatenate(gs)
         if diag is not None:  # sparse: each row moves with its own pose's angle only
             from scipy import sparse
