@@ -7,7 +7,8 @@ tolerance-constrained optimize and the robust objective, on the paper's job and 
 
 One thread, best of ``--repeat`` runs. Prints per case: the optimize time without the
 report (``report_tolerance=False``), the report's time (bisection with the exact check,
-129 frames per check), the held tolerance, and the distance to C0. Asserts nothing.
+129 frames per check), the held tolerance, and the distance to C0; with continuity on, the
+tolerant optimize also without the wrist and wide-joint motion rows (and the ratio). Asserts nothing.
 """
 
 import _common  # noqa: F401, I001  (first: one thread, before numpy)
@@ -26,6 +27,7 @@ from suite import scale_job, timed  # noqa: E402
 from cellplace.check import check  # noqa: E402
 from cellplace.job import load_job  # noqa: E402
 from cellplace.optimize import optimize_job, problem_from_job  # noqa: E402
+from cellplace.optimize import tolerance as tl  # noqa: E402
 from cellplace.optimize.tolerance import check_tolerance, held_tolerance  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -58,6 +60,19 @@ def bench(name, job, repeat):
     ht = held_tolerance(pt, rt.x)
     ok = rt.tolerant and check(jt, rt.frame, rt.configuration).all_feasible
     row("optimize with tolerance +-2 mm / +-0.2 deg", f"{t_tol:.3f}", "s", f"tolerant: {ok}, {rt.nit} iterations")
+    if jt.optimize.continuity:  # the wrist and wide-joint rows of the motion (tolerance.py) off
+        saved = tl.WRIST_ALLOWANCES, tl.WIDE_ROWS
+        try:
+            tl.WRIST_ALLOWANCES = tl.WIDE_ROWS = False
+            t_old, _, ro = timed(lambda: optimize_job(jt, report_tolerance=False), repeat)
+        finally:
+            tl.WRIST_ALLOWANCES, tl.WIDE_ROWS = saved
+        row(
+            "  the same without the wrist/wide-joint rows",
+            f"{t_old:.3f}",
+            "s",
+            f"ratio with/without {t_tol / t_old:.2f}, tolerant: {ro.tolerant}, {1e3 * ro.distance:.1f} mm",
+        )
     row("  distance to C0", f"{1e3 * rt.distance:.1f}", "mm", f"(+{1e3 * (rt.distance - r.distance):.1f} mm)")
     row("  held tolerance", f"{1e3 * ht.held:.3f}", "mm")
     t_chk, _, _ = timed(lambda: check_tolerance(pt, rt.x, TOL), repeat)

@@ -289,3 +289,22 @@ def test_design_keys_are_designed_for_under_a_tolerance(wall, key):
     pt = problem_from_job(tolerant)
     for C in tl.perturbed_frames(pt, r.x, tl.unit_samples(0) * TOL):
         assert verify(tolerant, check(tolerant, box2world=C))
+
+
+def test_a_feasible_c0_that_does_not_hold_the_tolerance_is_designed_for(tmp_path):
+    """``nearest`` stops at a feasible C0 (distance 0) -- unless a requested tolerance fails
+    there: then the tolerant phase runs (optimize/core.py), and the result holds it."""
+    text = WALL.replace("configuration: front-up-flip", "configuration: front-up-noflip")
+    text = text.replace("xyz: [619.6, -75.0, 345.8]", "xyz: [628.3, -75.0, 356.2]")
+    path = tmp_path / "wall-c0.yaml"
+    path.write_text(text, encoding="utf-8")
+    job = load_job(path)
+    problem = problem_from_job(job)
+    x0 = problem.start()
+    assert exact_status(problem, x0)[0] and check(job).continuous  # C0 feasible, one motion ...
+    assert not tl.check_tolerance(problem, x0, problem.tolerance).held  # ... but not tolerant
+    r = optimize_job(job, report_tolerance=False)
+    assert r.feasible and r.tolerant and r.distance > 1 * MM
+    assert tl.check_tolerance(problem, r.x, problem.tolerance).held
+    untoleranced = with_spec(job, tolerance=None)  # without the key: C0 itself, as before
+    assert optimize_job(untoleranced, report_tolerance=False).distance == 0

@@ -36,7 +36,8 @@ pose set is continuous (all rad, >= 0 is feasible):
   unwrapping there), so a step nearing 180 deg does not flip the next station off the chart.
 
 Joints with a range over 360 deg get no chart/travel rows (their chart may use another
-turn); their wraps, and anything else these rows miss, are caught by the exact check
+turn; with a requested tolerance they do, :func:`cellplace.optimize.tolerance.wide_rows`);
+their wraps, and anything else these rows miss, are caught by the exact check
 (:func:`motion_ok`, the same :func:`cellplace.continuity.continuity` that ``check`` runs).
 Jacobians are analytic, from the BranchResult's ``dq`` (vectorised over poses and pairs). The rows of a joint whose
 values spread less than :data:`CHART_EPS` are constant (see :func:`continuity_rows`).

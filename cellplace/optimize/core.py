@@ -141,6 +141,8 @@ def _optimize(problem, solver, objective, maxiter, progress, report_tolerance, x
 
     # phase 2: the objective, keeping every pose feasible
     at_c0 = feasible and np.allclose(x, problem.layout.reference)
+    if at_c0 and problem.tolerance is not None and not check_tolerance(problem, x, problem.tolerance).held:
+        at_c0 = False  # C0 is feasible but does not hold the requested tolerance: design for it
     if not near:
         status = rs.BUDGET_INFEASIBLE if rec.exhausted else rs.INFEASIBLE
     elif obj.skip(feasible, at_c0):

@@ -23,6 +23,10 @@ remainder of a smooth function grows like ``|delta|^2``; doubling covers interio
 points and curvature the corners miss; the exact verification decides and the
 factor grows if it fails). The allowances are held fixed within one solve and
 recomputed at its end: a fixed-point iteration (:func:`cellplace.optimize.core`).
+With continuity on, the motion rows get them too: the chart and travel rows the joint
+allowances, the wrist rows that of the wrist's bend vector ``u`` (smooth through the straight
+wrist, where the joints' own derivatives are not), and the joints of more than a turn rows of
+their own (:func:`wide_rows`).
 """
 
 from __future__ import annotations
@@ -686,9 +690,11 @@ class TolerantMargins:
       continuity rows (:func:`~cellplace.optimize.continuity.continuity_rows`) with the joint
       allowances: a chart row keeps ``a_nj`` from the stop (``A = H - m - CHART_EPS - a_nj``,
       the limit rows' bound), a travel row of a close pair ``(a, b)`` keeps
-      ``a_aj + a_bj`` below ``TRAVEL`` (``|d(q_b - q_a)| <= |dq_a| + |dq_b|``); the wrist rows
-      as they are. These replace the criterion phase's plain continuity rows
-      (:attr:`covers_motion`).
+      ``a_aj + a_bj`` below ``TRAVEL`` (``|d(q_b - q_a)| <= |dq_a| + |dq_b|``); a wrist row keeps
+      the most ``u_a . u_b`` can lose, ``A_a B_b + B_a A_b + A_a A_b`` (:meth:`Allowances.wrist`),
+      above its floor (:data:`WRIST_ALLOWANCES`); the joints of more than a turn get chart and
+      travel rows with their allowances (:func:`wide_rows`, :data:`WIDE_ROWS`). These replace
+      the criterion phase's plain continuity rows (:attr:`covers_motion`).
 
     ``allow``: :class:`Allowances` for ``Delta`` (None: none, the design keys only);
     ``factor`` the second-order factor. ``robust``: the allowance is ``t`` times that
