@@ -732,17 +732,24 @@ def _stacked_allowances(problem, x, delta, q_ref, second=None, base=None):
     from .tolerance import Allowances, allowances
 
     fields = [f.name for f in dataclasses.fields(Allowances)]
+
+    def join(values, how):  # a field of every record, or None if one lacks it (the wrist's)
+        return None if any(v is None for v in values) else how(values)
+
     parts, out = [], None
     if delta is not None:
         for i, sl in enumerate(problem.slices):
             ref = None if q_ref is None else q_ref[sl]
             prev = None if second is None else second[0][i]
             parts.append(allowances(problem.station_problem(x, i), np.zeros(0), delta, ref, prev))
-        out = Allowances(**{f: np.concatenate([getattr(p, f) for p in parts]) for f in fields})
+        out = Allowances(**{f: join([getattr(p, f) for p in parts], np.concatenate) for f in fields})
     b = None
     if base is not None:
         b = FrameErrors(problem, x).allowances(base, q_ref, None if second is None else second[1])
-        out = b if out is None else Allowances(**{f: np.maximum(getattr(out, f), getattr(b, f)) for f in fields})
+        if out is not None:  # per pose the larger (the bend vector's length is the same in both)
+            out = Allowances(**{f: join([getattr(out, f), getattr(b, f)], lambda v: np.maximum(*v)) for f in fields})
+        else:
+            out = b
     return out, (parts, b)
 
 
@@ -1052,9 +1059,10 @@ class FrameErrors:
         """:class:`~cellplace.optimize.tolerance.Allowances` of the moved poses for the frame
         error ``delta`` (as :func:`~cellplace.optimize.tolerance.allowances`: first order from
         the block's derivatives, the second-order remainder measured at the 64 corners and
-        doubled; ``second`` an earlier record whose remainder is reused)."""
+        doubled, the wrist's bend vector's too; ``second`` an earlier record whose remainder is
+        reused)."""
         from .. import kinematics as kin_
-        from .tolerance import Allowances, _radius
+        from .tolerance import Allowances, _bend, _radius
 
         delta = np.asarray(delta, dtype=float)
         s = self.sensitivity(reference)
@@ -1062,8 +1070,12 @@ class FrameErrors:
         ar = np.einsum("i,in->n", delta, np.abs(s.dr))
         ag = np.einsum("i,in->n", delta, np.abs(s.dgap))
         aw = np.einsum("i,in->n", delta, np.abs(s.dsin5))
+        u, du = _bend(self.problem.robot, s.q, s.dq)  # (N, 2), (6, N, 2)
+        bend = np.hypot(u[:, 0], u[:, 1])
+        au = np.einsum("i,in->n", delta, np.hypot(du[..., 0], du[..., 1]))
         if second is not None:
-            return Allowances(aq, ar, ag, aw, second.q2, second.r2, second.gap2, second.sin52)
+            u2 = second.u2 if second.u2 is not None else np.zeros_like(au)
+            return Allowances(aq, ar, ag, aw, second.q2, second.r2, second.gap2, second.sin52, bend, au, u2)
         D = _unit_samples(0, 0) * delta
         _, (results, _) = self.sub._exact_many(self.p + D, margin=np.full(6, -np.inf))
         C = D.shape[0]
@@ -1076,10 +1088,13 @@ class FrameErrors:
         er = _radius(self.sub, cos_e) - (s.r[None] + D @ s.dr)
         eg = gap - (s.gap[None] + D @ s.dgap)
         ew = sin5 - (s.sin5[None] + D @ s.dsin5)
+        eu = _bend(self.problem.robot, q) - (u[None] + np.einsum("ci,ink->cnk", D, du))  # (64, N, 2)
         mask = ~out
         q2 = 2 * np.max(np.where(mask[..., None], np.abs(dq), 0.0), axis=0)
         w2 = 2 * np.max(np.where(mask, np.abs(ew), 0.0), axis=0)
-        return Allowances(aq, ar, ag, aw, q2, 2 * np.max(np.abs(er), axis=0), 2 * np.max(np.abs(eg), axis=0), w2)
+        u2 = 2 * np.max(np.where(mask, np.hypot(eu[..., 0], eu[..., 1]), 0.0), axis=0)
+        r2, g2 = 2 * np.max(np.abs(er), axis=0), 2 * np.max(np.abs(eg), axis=0)
+        return Allowances(aq, ar, ag, aw, q2, r2, g2, w2, bend, au, u2)
 
 
 def _tolerance_stage(problem, first, solver, objective, maxiter, progress):
@@ -1109,12 +1124,17 @@ def _tolerance_stage(problem, first, solver, objective, maxiter, progress):
     x, q_ref = first.x, problem.exact(first.x)[3]
     phases, factor, checks = [], 1.0, tolerance_checks(problem, first.x, delta, base)
     best_x, converged = first.x, bool(first.success)
-    for _attempt in range(TIGHTEN):
+    for attempt in range(TIGHTEN):
         if all(c.held for _, c in checks) or rec.exhausted:
             break
         second = None
         for _rnd in range(FP_ROUNDS):
             allow, second = _stacked_allowances(problem, x, delta, q_ref, second, base)
+            if attempt > 0 and allow.u is not None:
+                # after a failed attempt, without the wrist rows' allowances: held fixed, a wrist
+                # row of a pose near the stretched arm (its bend vector's allowance near 1) can
+                # make the solve unable to move at all; the wrist flips stay verified exactly
+                allow = dataclasses.replace(allow, u=None, u2=None)
             ph, exact = criterion_phase(
                 problem, obj, x, q_ref, solver, maxiter, rec, extra=[TolerantMargins(allow, factor)]
             )

@@ -36,7 +36,8 @@ pose set is continuous (all rad, >= 0 is feasible):
   unwrapping there), so a step nearing 180 deg does not flip the next station off the chart.
 
 Joints with a range over 360 deg get no chart/travel rows (their chart may use another
-turn); their wraps, and anything else these rows miss, are caught by the exact check
+turn; with a requested tolerance they do, :func:`cellplace.optimize.tolerance.wide_rows`);
+their wraps, and anything else these rows miss, are caught by the exact check
 (:func:`motion_ok`, the same :func:`cellplace.continuity.continuity` that ``check`` runs).
 Jacobians are analytic, from the BranchResult's ``dq`` (vectorised over poses and pairs). The rows of a joint whose
 values spread less than :data:`CHART_EPS` are constant (see :func:`continuity_rows`).
@@ -188,13 +189,17 @@ def _chart(problem, q, allow=None):
     return joints, transfers, narrow, c, H, spread < CHART_EPS
 
 
-def continuity_rows(problem, res, derivatives=True, allow=None, rows=None):
+def continuity_rows(problem, res, derivatives=True, allow=None, rows=None, wrist_allow=None):
     """The rows ``g`` ``(M,)`` and their Jacobian ``(M, k)`` (see the module text).
 
     ``allow`` ``(N, 6)`` (rad, optional): per pose the worst-case change of each joint under
     a frame error (:mod:`.tolerance`): the chart rows keep it from the stop (``H - allow``,
     as the tolerant limit rows), the travel rows from ``TRAVEL`` (``T - allow_a - allow_b``) and
     a cell's transfer rows from ``TRANSFER`` (``S - allow_a - allow_b``).
+    ``wrist_allow`` ``(A (N,), B (N,))`` (optional, :meth:`.tolerance.Allowances.wrist`): per
+    pose the worst-case change ``A`` of the bend vector ``u`` and its length ``B``, held fixed:
+    a wrist row keeps ``A_a B_b + B_a A_b + A_a A_b`` (the most ``u_a . u_b`` can lose) above
+    ``KAPPA``; its Jacobian is the plain one.
 
     ``rows`` (indices into ``g``, with ``derivatives``): the Jacobian of those rows only,
     ``(len(rows), k)`` in their order -- the same bits as ``J[rows]`` of the full Jacobian
@@ -247,6 +252,9 @@ def continuity_rows(problem, res, derivatives=True, allow=None, rows=None):
     s4, c4, s5, c5 = np.sin(theta[:, 3]), np.cos(theta[:, 3]), np.sin(theta[:, 4]), np.cos(theta[:, 4])
     u = np.stack([s5 * c4, s5 * s4], -1)  # (N, 2)
     dot = np.einsum("ei,ei->e", u[a], u[b])
+    if wrist_allow is not None:  # a frame error's worst case (tolerance), held fixed
+        A, B = wrist_allow
+        dot = dot - (A[a] * B[b] + B[a] * A[b] + A[a] * A[b])
     gs.append((dot - KAPPA) / WRIST_SCALE)
     if derivatives:
         dth = np.einsum("knj,ji->kni", dq, _theta_map(r))  # (k, N, 6)
