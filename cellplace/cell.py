@@ -140,6 +140,31 @@ class Cell:
     data: dict = field(repr=False, default_factory=dict)
     #: ``optimize: station_gap`` (m): every two stations' footprints at least this far apart; None = not asked for
     station_gap: float | None = None
+    #: the declared visiting order (``order:``): groups of station indices (stacking order), one
+    #: station visited whole or several interleaved position by position; empty = ``visit``'s
+    #: stations one by one. ``visit`` is their stations in turn
+    groups: list = field(default_factory=list)
+
+    def visit_groups(self):
+        """The visiting order's groups (:attr:`groups`, default one per station of ``visit``)."""
+        return [list(g) for g in self.groups] if self.groups else [[i] for i in self.visit]
+
+    def sequence(self):
+        """``(N, 2)`` int: per step of the visiting order ``(station, pose in the station)``
+        (:func:`cellplace.optimize.cell.visit_sequence`)."""
+        from .optimize.cell import visit_sequence
+
+        grids = [(s.job.index, s.job.operation) for s in self.stations]
+        return visit_sequence(self.visit_groups(), grids)
+
+    def order_document(self):
+        """``order`` as declared, for JSON: station names, an interleaved group as
+        ``{"interleave": [names]}``."""
+        out = []
+        for g in self.visit_groups():
+            names = [self.stations[i].name for i in g]
+            out.append(names[0] if len(names) == 1 else {"interleave": names})
+        return out
 
     @property
     def n_poses(self):
@@ -332,20 +357,11 @@ def cell_from_data(data, file="<job>", job_dir=None):
         return resolved[s.name]
 
     stations = [dataclasses.replace(s, job=s.job.with_frame(absolute(s))) for s in stations]
-    # visiting order
-    visit_names = names
+    # visiting order: station names, or {interleave: [names]} groups (position by position)
+    visit_names, group_names = names, [[n] for n in names]
     if top.has("order"):
-        of_ = top["order"]
-        given = [v.string() for v in of_.list(min_length=1)]
-        for j, n in enumerate(given):
-            if n not in names:
-                raise of_[j].error(f"unknown station '{n}'; expected one of: {', '.join(names)}")
-        if sorted(given) != sorted(names):
-            missing = [n for n in names if n not in given]
-            twice = sorted({n for n in given if given.count(n) > 1})
-            what = f"missing {', '.join(missing)}" if missing else f"given twice: {', '.join(twice)}"
-            raise of_.error(f"expected every station once in the visiting order ({what})")
-        visit_names = given
+        group_names = _read_order(top["order"], names)
+        visit_names = [n for g in group_names for n in g]
     # stacking order: the visiting order with every parent before its tied stations
     stack = []
 
@@ -360,6 +376,7 @@ def cell_from_data(data, file="<job>", job_dir=None):
         place(n)
     ordered = [next(s for s in stations if s.name == n) for n in stack]
     visit = [stack.index(n) for n in visit_names]
+    groups = [[stack.index(n) for n in g] for g in group_names]
     name = top["name"].string() if top.has("name") else file.stem
     if top.has("description"):
         top["description"].string()
@@ -377,7 +394,48 @@ def cell_from_data(data, file="<job>", job_dir=None):
         visit=visit,
         data=data,
         station_gap=station_gap,
+        groups=groups,
     )
+
+
+#: the keys of an ``order`` entry that is a mapping (one today)
+ORDER_ENTRY_KEYS = {"interleave"}
+
+
+def _read_order(f, names):
+    """``order:`` -> the visiting order's groups of station names (each a list: one name, a
+    station visited whole; several, ``{interleave: [a, b, ...]}``, visited position by
+    position). Every station exactly once over all entries."""
+    groups = []
+    for entry in f.list(min_length=1):
+        if isinstance(entry.value, dict):
+            entry.mapping(allowed=ORDER_ENTRY_KEYS, required=("interleave",))
+            members = entry["interleave"]
+            if not isinstance(members.value, list) or len(members.value) < 2:
+                raise members.error(
+                    "expected a list of at least two station names to visit position by position, "
+                    f"e.g. interleave: [{', '.join(names[:2]) if len(names) > 1 else 'input, output'}]"
+                )
+            group = [(m, m.value) for m in members.list()]
+        elif isinstance(entry.value, str) and entry.value.strip():
+            group = [(entry, entry.value)]
+        else:
+            raise entry.error(
+                "expected a station name or {interleave: [station, station, ...]}, "
+                f"got {type(entry.value).__name__ if entry.value is not None else 'nothing'}"
+            )
+        for m, n in group:
+            m.string()
+            if n not in names:
+                raise m.error(f"unknown station '{n}'; expected one of: {', '.join(names)}")
+        groups.append([n for _, n in group])
+    given = [n for g in groups for n in g]
+    if sorted(given) != sorted(names):
+        missing = [n for n in names if n not in given]
+        twice = sorted({n for n in given if given.count(n) > 1})
+        what = f"missing {', '.join(missing)}" if missing else f"given twice: {', '.join(twice)}"
+        raise f.error(f"expected every station once in the visiting order ({what})")
+    return groups
 
 
 def _check_cell_optimize(top, spec, robot, base2world, base_vars):
@@ -493,6 +551,7 @@ def cell_problem(cell, configurations=None):
         tolerance=spec.tolerance,
         continuity=bool(spec.continuity),
         visit=cell.visit,
+        groups=cell.visit_groups(),
     )
 
 
@@ -734,22 +793,25 @@ def cell_motion(cell, results):
     """The whole cell's motion from its stations' checks ``results`` (stacking order):
     ``(Continuity, poses)`` (:func:`cellplace.continuity.continuity`, the analysis the
     optimiser's exact check runs, :class:`~cellplace.optimize.cell.CellProblem`): every
-    station's poses in the visiting order (station by station in ``order``, each in its own
-    pose order), one chart per joint over all of them; close pairs within each station only
-    (its grid neighbours and operations at one position), the step from one station's last
-    pose to the next station's first a step of the visiting order (a break there when a
-    joint's way crosses a stop, or a wrist flip). ``poses`` per step ``(station, pose)``;
-    the events' texts name the station of each pose."""
+    station's poses in the visiting order (:meth:`Cell.sequence`: station by station in
+    ``order``, each in its own pose order, or interleaved position by position), one chart per
+    joint over all of them; close pairs within each station only (its grid neighbours and
+    operations at one position), every step from a pose of one station to one of another a
+    step of the visiting order (a break there when a joint's way crosses a stop, or a wrist
+    flip). ``poses`` per step ``(station, pose)``; the events' texts name the station of each
+    pose."""
     from . import continuity as ct
     from .optimize.cell import station_grid
 
     r = cell.robot
-    visit = cell.visit
-    poses = [(i, j) for i in visit for j in range(results[i].n)]
-    q = np.concatenate([results[i].q if results[i].q_solver is None else results[i].q_solver for i in visit])
-    wrist = np.concatenate([results[i].wrist for i in visit])
-    index = station_grid([results[i].index for i in visit])
-    op = np.concatenate([results[i].operation for i in visit])
+    seq = cell.sequence()
+    poses = [(int(i), int(j)) for i, j in seq]
+    stacked = np.cumsum([0] + [res.n for res in results])
+    at = stacked[seq[:, 0]] + seq[:, 1]  # stacked pose of each step of the visiting order
+    q = np.concatenate([res.q if res.q_solver is None else res.q_solver for res in results])[at]
+    wrist = np.concatenate([res.wrist for res in results])[at]
+    index = station_grid([res.index for res in results])[at]
+    op = np.concatenate([res.operation for res in results])[at]
     m = ct.continuity(q, r.lower, r.upper, index, op, None, wrist)
     for e in m.events:  # the texts name the stacked grid's (k,l): name the station's pose instead
         (ia, ja), (ib, jb) = poses[e.a], poses[e.b]
@@ -864,7 +926,7 @@ def cell_check_document(checked):
             "n_poses": checked.n,
             "n_feasible": checked.n_feasible,
             "base": {"frame": frame_dict(checked.base2world), "variables": list(cell.base_variables)},
-            "order": [cell.stations[i].name for i in cell.visit],
+            "order": cell.order_document(),
             "index_base": 0,
             "motion": motion_document(checked),
             "stations": stations,
@@ -986,12 +1048,12 @@ def cell_yaml(cell, base2world, station2world, out_dir, configurations=None):
 
 def cell_csv_rows(checked):
     """``poses.csv`` of a cell: a ``station`` column, then :data:`cellplace.check.CSV_COLUMNS`,
-    stations in visiting order."""
-    rows = []
-    for i in checked.cell.visit:
-        name = checked.cell.stations[i].name
-        rows += [[name, *row] for row in chk.csv_rows(checked.results[i])]
-    return rows
+    one row per pose in the visiting order (:meth:`Cell.sequence`: station by station, or
+    interleaved; the per-station columns, e.g. the step from the previous pose, are the
+    station's own)."""
+    cell = checked.cell
+    per = {i: chk.csv_rows(checked.results[i]) for i in cell.visit}
+    return [[cell.stations[i].name, *per[i][j]] for i, j in cell.sequence().tolist()]
 
 
 def write_cell_outputs(out_dir, cell, out, before, after):

@@ -302,7 +302,22 @@ CELL = _object(
                 "search": _object(dict(OPTIMIZE["properties"]["search"]["properties"])),
             }
         ),
-        "order": {"type": "array", "items": {"type": "string"}, "uniqueItems": True},
+        "order": {
+            "type": "array",
+            "items": {
+                "oneOf": [
+                    {"type": "string"},
+                    _object(
+                        {"interleave": {"type": "array", "items": {"type": "string"}, "minItems": 2}},
+                        required=("interleave",),
+                        description="these stations visited position by position (a's first, b's first, a's second, ...)",
+                    ),
+                ]
+            },
+            "minItems": 1,
+            "uniqueItems": True,
+            "description": "the visiting order: every station once, alone or in an interleave group",
+        },
         "stations": {"type": "array", "items": STATION, "minItems": 1},
     },
     required=("robot", "stations"),

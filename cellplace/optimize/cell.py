@@ -80,6 +80,7 @@ __all__ = [
     "optimize_cell_auto",
     "cell_motion",
     "station_grid",
+    "visit_sequence",
 ]
 
 
@@ -157,21 +158,55 @@ def station_grid(indices):
     return np.concatenate(out) if out else np.zeros((0, 2), int)
 
 
-def cell_motion(stations, slices, visit):
+def visit_sequence(groups, grids):
+    """The visiting order of a cell's poses: ``(N, 2)`` int, per step ``(station, pose)``
+    (stacking indices; poses in the station's own order). ``groups`` the declared order, a
+    list of lists of station indices: a group of one station is visited whole (all its poses
+    in its own order); a group of several is **interleaved position by position** (``order:
+    [{interleave: [a, b]}]``): a's first position (its operations in their order), b's first
+    position, a's second, ...; a station that has run out of positions drops out, so of
+    stations of unequal size the longer one's remaining positions follow in a row. ``grids``
+    per station ``(index (N_i, 2), operation (N_i,))``: a position is a run of poses with the
+    same grid index (pose ``n = p * O + o``). Vectorised over the poses."""
+    out = []
+    for group in groups:
+        keys, rows = [], []
+        for rank, i in enumerate(group):
+            index = np.asarray(grids[i][0], dtype=int).reshape(-1, 2)
+            n = index.shape[0]
+            change = (
+                np.concatenate([[0], np.any(index[1:] != index[:-1], axis=1).astype(int)]) if n else np.zeros(0, int)
+            )
+            position = np.cumsum(change)  # 0, 0, 1, 1, ...: the position of each pose
+            keys.append(np.stack([position, np.full(n, rank), np.arange(n)], -1))
+            rows.append(np.stack([np.full(n, int(i)), np.arange(n)], -1))
+        if not keys:
+            continue
+        k = np.concatenate(keys).reshape(-1, 3)
+        rows = np.concatenate(rows).reshape(-1, 2)
+        out.append(rows[np.lexsort((k[:, 2], k[:, 1], k[:, 0]))])
+    return np.concatenate(out).astype(int) if out else np.zeros((0, 2), int)
+
+
+def cell_motion(stations, slices, visit, groups=None):
     """The :class:`~cellplace.optimize.continuity.MotionPairs` of a cell: the stacked poses
     (``slices[i]`` station ``i``'s), each station's close pairs (grid neighbours, operations at
-    one position), visited station by station in ``visit`` (stacking indices), each station's
-    poses in their own order; ``transfers`` the steps from one station to the next."""
+    one position), visited in the order :func:`visit_sequence` gives for ``groups`` (default
+    station by station in ``visit``, stacking indices, each station's poses in their own
+    order); ``transfers`` the steps from one station to the next (every change of station
+    along the visiting order: one per station boundary, or one per interleaved position)."""
     from .. import continuity as ct
     from .continuity import MotionPairs
 
     grids = [st.grid() for st in stations]
     index = station_grid([g[0] for g in grids])
     op = np.concatenate([g[1] for g in grids]) if grids else np.zeros(0, int)
-    order = np.concatenate([np.arange(slices[i].start, slices[i].stop) for i in visit]).astype(int)
+    groups = [[i] for i in visit] if groups is None else groups
+    seq = visit_sequence(groups, grids)
+    starts = np.array([slices[i].start for i in range(len(slices))], dtype=int)
+    order = (starts[seq[:, 0]] + seq[:, 1]).astype(int) if seq.size else np.zeros(0, int)
     identity = np.array_equal(order, np.arange(order.size))
-    starts = np.cumsum([slices[i].stop - slices[i].start for i in visit])[:-1]
-    transfers = np.unique(starts[(starts > 0) & (starts < order.size)]).astype(int)
+    transfers = (np.flatnonzero(seq[1:, 0] != seq[:-1, 0]) + 1).astype(int) if seq.shape[0] > 1 else np.zeros(0, int)
     return MotionPairs(
         index=index,
         operation=op,
@@ -255,6 +290,7 @@ class CellProblem(Problem):
         tolerance=None,
         continuity=False,
         visit=None,
+        groups=None,
     ):
         if not stations:
             raise ValueError("a cell needs at least one station")
@@ -308,12 +344,17 @@ class CellProblem(Problem):
         r = robot
         self._mid = 0.5 * (r.upper + r.lower)
         self._half = 0.5 * (r.upper - r.lower)
-        self.visit = list(range(len(self.stations))) if visit is None else [int(i) for i in visit]
-        if sorted(self.visit) != list(range(len(self.stations))):
+        if groups is not None:  # the declared order (interleaved groups): visit is its stations in turn
+            self.groups = [[int(i) for i in g] for g in groups]
+            self.visit = [i for g in self.groups for i in g]
+        else:
+            self.visit = list(range(len(self.stations))) if visit is None else [int(i) for i in visit]
+            self.groups = [[i] for i in self.visit]
+        if sorted(self.visit) != list(range(len(self.stations))) or not all(self.groups):
             raise ValueError("visit must list every station's index once")
         self.continuity = bool(continuity)
         #: the motion's pose pairs (:func:`cell_motion`) with ``continuity``, else None
-        self.motion = cell_motion(self.stations, self.slices, self.visit) if self.continuity else None
+        self.motion = cell_motion(self.stations, self.slices, self.visit, self.groups) if self.continuity else None
 
     def __repr__(self):  # Problem's dataclass repr names fields a cell does not have
         names = ", ".join(st.name for st in self.stations)
@@ -431,7 +472,9 @@ class CellProblem(Problem):
         visit, unless ``continuity`` / ``visit`` are given)."""
         p0, free, bounds = self._base_args
         continuity = self.continuity if continuity is None else continuity
-        visit = self.visit if visit is None and len(specs) == len(self.stations) else visit
+        same = visit is None and len(specs) == len(self.stations)
+        visit = self.visit if same else visit
+        groups = self.groups if same else None
         return CellProblem(
             self.robot,
             self.tool,
@@ -448,6 +491,7 @@ class CellProblem(Problem):
             tolerance=self.station_tolerance,
             continuity=continuity,
             visit=visit,
+            groups=groups,
         )
 
     def with_configurations(self, configurations):
