@@ -7,7 +7,9 @@ classic job is without the robot (``box``, ``tcp2slot``, ``operations``, ``confi
 station moves with it). ``base: {frame, variables, bounds}`` places the robot base in the
 world and frees x, y, z, a, b, c of it; the cell-level ``optimize:`` holds what is shared
 (objective, solver, smoothing, angle_scale, min_margin, max_iterations). ``order:`` lists
-the station names in visiting order (station by station); tables, JSON and files follow it.
+the station names in visiting order (station by station), an entry ``{interleave: [a, b]}``
+visiting those stations position by position (:meth:`Cell.sequence`); the motion, tables,
+JSON and files follow it.
 
 A station's ``configuration`` may be ``auto`` (chosen by the optimiser,
 :func:`~cellplace.optimize.cell.optimize_cell_auto`); the cell-level ``optimize:`` also takes

@@ -352,8 +352,137 @@ def test_interleaved_transfer_rows_match_central_differences():
     n_transfer = transfers.size * narrow
     tail = slice(g.size - n_transfer, g.size)
     assert np.abs(fd[tail]).max() > 1e-3 * scale
+    wrist = slice(g.size - n_transfer - 4 * transfers.size, g.size - n_transfer)  # 4 per step
+    assert np.abs(fd[wrist]).max() > 1e-3 * scale
     # the screened rows' Jacobian (rows=) is the same bits as the full one's rows
     rows = np.arange(g.size)[:: max(1, g.size // 50)]
     rows = np.union1d(rows, np.arange(g.size - n_transfer - 4 * transfers.size, g.size))
     _, Jr = continuity_rows(problem, res, rows=rows)
     np.testing.assert_array_equal(Jr, J[rows])
+
+
+# --------------------------------------------------------------------------------------
+# smooth wrist rows on transfers
+
+#: one pose (a) nearly under the wrist's straight position (q5 = 4.3 deg, q4 = -180) and a
+#: fixed 2 x 2 tray (b) a quarter turn away (q4 = 0): each station alone is one motion, every
+#: pose is feasible, but the step from a to b swings q4 by 180 deg next to the straight wrist
+#: -- the check's wrist flip on a transfer. a is free in x, y.
+TRANSFER_FLIP = """\
+stations:
+  - name: a
+    box: {layout: list, positions: [[0, 0]]}
+    tcp2slot: {abc: [0, 180, 0]}
+    frame: {xyz: [300, 0, 0]}
+    optimize: {variables: [x, y]}
+  - name: b
+    box: {layout: grid, counts: [2, 2], spacing: [50, 50]}
+    tcp2slot: {abc: [0, 180, 0]}
+    frame: {xyz: [0, -450, 0]}
+"""
+
+
+def _smax(s, p, eps):
+    return 0.5 * (s + p) + np.sqrt((0.5 * (s - p)) ** 2 + eps**2) - eps
+
+
+def test_transfer_wrist_rows_hand_worked_at_a_transfer_flip():
+    from cellplace.optimize.continuity import FLIP_BEND, FLIP_EPS, FLIP_TRAVEL, TRANSFER
+
+    cell = parse_cell(HEAD + TRANSFER_FLIP, file="flip.yaml")
+    checked = check_cell(cell)
+    assert checked.n_feasible == checked.n == 5 and all(checked.verified) and all(r.continuous for r in checked.results)
+    (event,) = checked.motion.events
+    assert event.kind == "flip" and checked.motion_poses[event.a] == (0, 0) and checked.motion_poses[event.b] == (1, 0)
+    assert "wrist flip between a (0,0) and b (0,0)" in event.text
+    problem = cell_problem(cell)
+    assert list(problem.motion.transfers) == [1]
+    res, _ = problem.evaluate(problem.start())
+    q = res.q
+    assert np.degrees(q[0, 4]) == pytest.approx(4.3, abs=0.1) and abs(np.degrees(q[1, 3] - q[0, 3])) > 170
+    g = continuity_rows(problem, res, derivatives=False)[0]
+    r = problem.robot
+    joints = np.flatnonzero(r.upper - r.lower <= 2 * np.pi + 1e-9)
+    narrow = int(np.sum((r.upper - r.lower)[joints] < 2 * np.pi - 1e-9))
+    rows = g[g.size - narrow - 4 : g.size - narrow]  # (q4, end a), (q4, end b), (q6, a), (q6, b)
+    theta5 = r.theta_from_q(q)[:, 4]
+    P = np.sin(FLIP_BEND)
+    p = (np.sin(theta5[[0, 1]]) ** 2 - P * P) / (2 * P)
+    want = []
+    for j in (3, 5):
+        mid = 0.5 * (r.upper[j] + r.lower[j])
+        if r.upper[j] - r.lower[j] < 2 * np.pi - 1e-9:  # in-limit values (one each)
+            d = (q[1, j] - mid + np.pi) % (2 * np.pi) - (q[0, j] - mid + np.pi) % (2 * np.pi)
+        else:
+            d = (q[1, j] - q[0, j] + np.pi) % (2 * np.pi) - np.pi
+        s = (FLIP_TRAVEL**2 - d**2) / (2 * FLIP_TRAVEL)
+        want += [_smax(s, p[0], FLIP_EPS), _smax(s, p[1], FLIP_EPS)]
+    np.testing.assert_allclose(rows, want, rtol=1e-12, atol=1e-12)
+    assert rows[0] < -0.05 and rows[1] > 0  # q4's swing next to a's straight wrist; b's wrist is bent
+    assert g[-narrow] == pytest.approx((TRANSFER**2 - (q[1, 0] - q[0, 0]) ** 2) / (2 * TRANSFER))  # joint 1: fine
+
+
+def test_transfer_wrist_rows_derivative_through_the_smooth_max():
+    """``_transfer_wrist``'s Jacobian by central differences in the joints themselves (``dq`` the
+    identity), at joint values where each row's two arguments nearly meet (the swing's room
+    equal to the wrist's, within the smoothing): both branches of the max contribute."""
+    from cellplace.optimize.continuity import FLIP_BEND, FLIP_TRAVEL, _transfer_wrist
+
+    problem = cell_problem(parse_cell(HEAD + TRANSFER_FLIP, file="flip.yaml"))
+    r = problem.robot
+    rng = np.random.default_rng(7)
+    n = problem.n_poses
+    q = 0.5 * (r.lower + r.upper) + rng.uniform(-0.3, 0.3, (n, 6))
+    q[:, 4] = np.radians([16.0, 14.0, 20.0, 22.0, 18.0])  # q5: the wrist bent by 14..22 deg
+    P = np.sin(FLIP_BEND)
+    th5 = r.theta_from_q(q)[:, 4]
+    p = (np.sin(th5[[0, 1]]) ** 2 - P * P) / (2 * P)
+    for j, pj in ((3, p[0] + 0.002), (5, p[1] - 0.003)):  # swing's room about the wrist's
+        d = np.sqrt(FLIP_TRAVEL**2 - 2 * FLIP_TRAVEL * pj)
+        q[1, j] = q[0, j] + d
+    transfers = problem.motion.transfers
+    dq = np.eye(n * 6).reshape(n * 6, n, 6)
+    g, J = _transfer_wrist(problem, q, dq, transfers)
+    assert g.shape == (4,) and J.shape == (4, n * 6)
+    h = 1e-7
+    fd = np.empty_like(J)
+    for k in range(n * 6):
+        e = np.zeros(n * 6)
+        e[k] = h
+        gp = _transfer_wrist(problem, q + e.reshape(n, 6), None, transfers)[0]
+        gm = _transfer_wrist(problem, q - e.reshape(n, 6), None, transfers)[0]
+        fd[:, k] = (gp - gm) / (2 * h)
+    np.testing.assert_allclose(J, fd, atol=1e-7 * np.abs(fd).max(), rtol=1e-6)
+    # rows 0 (q4, a) and 3 (q6, b) sit in the blend: the swing and the wrist both move them
+    for row, j, pose in ((0, 3, 0), (3, 5, 1)):
+        assert abs(J[row, 1 * 6 + j]) > 0.1 and abs(J[row, pose * 6 + 4]) > 0.1
+
+
+def test_optimiser_now_finds_one_motion_across_a_transfer_flip(monkeypatch):
+    """From its start (the flip) the local method alone (no global starts) now moves a off the
+    straight wrist, to a layout the check finds one motion. Without the transfer wrist rows the
+    local method stops at the start (the rows it has all hold there; the exact check refuses
+    it) -- the global stage's score (its step-flip term) found a one-motion start before too,
+    but the rows' optimum is nearer the start than that one (37.9 vs 40.6 mm, measured)."""
+    from cellplace.optimize import continuity as oc
+
+    cell = parse_cell(HEAD + TRANSFER_FLIP, file="flip.yaml")
+    out = optimize_cell_job(cell, tolerance=False, search={"starts": 0})
+    after = check_result(cell, out)
+    assert out.feasible and after.feasible and after.continuous
+    q5 = np.degrees(after.results[0].q[0, 4])
+    assert 10.0 < q5 < 10.5  # just off the check's 10 deg: the nearest such layout
+    near = out.result.distance
+    assert 0.03 < near < 0.045
+    # without the rows (the same code, the transfer wrist block emptied): not found from the start
+    orig = oc._transfer_wrist
+
+    def without(problem, q, dq, transfers):
+        g, J = orig(problem, q, dq, transfers)
+        return g[:0], (None if J is None else J[:0])
+
+    monkeypatch.setattr(oc, "_transfer_wrist", without)
+    old = optimize_cell_job(cell, tolerance=False, search={"starts": 0})
+    assert not old.feasible and not check_result(cell, old).continuous
+    old_search = optimize_cell_job(cell, tolerance=False)
+    assert old_search.feasible and old_search.result.distance > near

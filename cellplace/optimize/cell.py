@@ -42,7 +42,8 @@ optimisations). Stations with a
 ``tool_axis`` turn q6 in closed form (:class:`~cellplace.optimize.toolaxis.ToolAxis`).
 
 Motion (``continuity``, a cell's default): the stacked poses visited station by station in
-``visit`` (each station's poses in their own order) must form one motion, as a job's
+``visit`` (each station's poses in their own order), or interleaved position by position
+(``groups``, :func:`visit_sequence`), must form one motion, as a job's
 (:mod:`cellplace.optimize.continuity`): :func:`cell_motion` gives the close pairs of each
 station alone, the visiting order (``MotionPairs.order``) and the steps from one station to
 the next (``MotionPairs.transfers``: the transfer rows); :meth:`CellProblem.exact` and
@@ -269,7 +270,9 @@ class CellProblem(Problem):
 
     ``continuity``: the poses must form one motion (``optimize: continuity``, a cell's default
     on): ``motion`` is then the :func:`cell_motion` along ``visit`` (the stations' stacking
-    indices in visiting order; default the stacking order), the phases add the continuity rows
+    indices in visiting order; default the stacking order) or ``groups`` (the declared order:
+    lists of stacking indices, several in one list interleaved position by position,
+    :func:`visit_sequence`; ``visit`` is then their stations in turn), the phases add the continuity rows
     (:mod:`cellplace.optimize.continuity`) and :meth:`exact` / :meth:`feasible_many` demand one
     motion; else ``motion`` is None (per pose)."""
 

@@ -35,6 +35,18 @@ pose set is continuous (all rad, >= 0 is feasible):
   chart of such a joint goes on from the station's own values across the step (no short-way
   unwrapping there), so a step nearing 180 deg does not flip the next station off the chart.
 
+* **transfer wrist** -- a cell's same steps, for q4 and q6 and each end of the step: the
+  check's wrist flip on a step that is not a close pair is q4 or q6 swinging more than 90 deg
+  while the wrist is within 10 deg of straight at either end, so a big swing is fine there
+  where the wrist stays bent. The row is a smooth lower bound of ``max(s, p)`` (rad-like, of
+  order one), ``m(s, p) = (s + p) / 2 + sqrt(((s - p) / 2)^2 + eps^2) - eps`` with
+  ``eps`` = :data:`FLIP_EPS` and ``s = (W^2 - delta^2) / (2 W)`` the swing's room
+  (``W`` = :data:`FLIP_TRAVEL`, ``delta`` the joint's move: of its in-limit values for a
+  joint of less than a turn, else the short way), ``p = (sin^2 theta5 - P^2) / (2 P)`` the
+  wrist's room at that end (``P`` = ``sin`` :data:`FLIP_BEND`): ``m >= 0`` gives ``s >= 0``
+  or ``p >= 0``, so all four rows of a step hold only if each swing stays within ``W`` or
+  the wrist is bent by more than :data:`FLIP_BEND` at both ends -- no flip by the check.
+
 Joints with a range over 360 deg get no chart/travel rows (their chart may use another
 turn); their wraps, and anything else these rows miss, are caught by the exact check
 (:func:`motion_ok`, the same :func:`cellplace.continuity.continuity` that ``check`` runs).
@@ -56,6 +68,9 @@ from .constraints import _Constraint, _with_t
 __all__ = [
     "TRAVEL",
     "TRANSFER",
+    "FLIP_TRAVEL",
+    "FLIP_BEND",
+    "FLIP_EPS",
     "CHART_EPS",
     "KAPPA",
     "WRIST_SCALE",
@@ -74,6 +89,12 @@ CHART_EPS = 1e-4
 #: largest move (rad) of a joint of less than a turn from one station to the next (cells): below
 #: the check's 180 deg, by about half a degree
 TRANSFER = ct.STOP_TRAVEL - 0.01
+#: the transfer wrist rows: a q4/q6 swing within this (rad, below the check's FLIP_SWING by 2 deg) ...
+FLIP_TRAVEL = ct.FLIP_SWING - 2 * ct.DEG
+#: ... or the wrist bent by at least this (rad, above the check's FLIP_Q5 by 0.05 deg) at both ends
+FLIP_BEND = ct.FLIP_Q5 + 0.05 * ct.DEG
+#: the smoothing of the rows' max (their value is at most this below ``max(s, p)``)
+FLIP_EPS = 0.005
 #: the wrist rows' floor of ``u_a . u_b`` (0: q4 turns by at most 90 deg across a close pair)
 KAPPA = ct.WRIST_FLOOR
 #: the wrist rows are divided by this (sin^2 of 10 deg), so that they are of order one near the floor
@@ -188,6 +209,41 @@ def _chart(problem, q, allow=None):
     return joints, transfers, narrow, c, H, spread < CHART_EPS
 
 
+def _transfer_wrist(problem, q, dq, transfers):
+    """The transfer wrist rows (see the module text): ``g`` ``(4 S,)`` ordered (step, joint q4
+    then q6, end a then b) and, with ``dq`` ``(k, N, 6)``, their Jacobian ``(4 S, k)``.
+    ``transfers`` the positions in the visiting order where the next station begins."""
+    pairs = problem.motion
+    r = problem.robot
+    order = np.arange(q.shape[0]) if pairs.order is None else np.asarray(pairs.order)
+    ta, tb = order[transfers - 1], order[transfers]
+    wj = np.array([3, 5])
+    mid = 0.5 * (r.upper + r.lower)[wj]
+    narrow = (r.upper - r.lower)[wj] < 2 * np.pi - 1e-9
+    # the swing: of the in-limit values (one each) for a joint of less than a turn, else the short way
+    d_in = _in_limits(q[tb][:, wj], mid) - _in_limits(q[ta][:, wj], mid)
+    d = np.where(narrow, d_in, _wrap(q[tb][:, wj] - q[ta][:, wj]))  # (S, 2)
+    W, P, eps = FLIP_TRAVEL, np.sin(FLIP_BEND), FLIP_EPS
+    sw = (W * W - d * d) / (2 * W)  # (S, 2)
+    theta = r.theta_from_q(q)
+    s5, c5 = np.sin(theta[:, 4]), np.cos(theta[:, 4])
+    ends = np.stack([ta, tb], -1)  # (S, 2)
+    pw = (s5[ends] ** 2 - P * P) / (2 * P)  # (S, 2): per end
+    half = 0.5 * (sw[:, :, None] - pw[:, None, :])  # (S, joint, end)
+    root = np.sqrt(half * half + eps * eps)
+    g = 0.5 * (sw[:, :, None] + pw[:, None, :]) + root - eps
+    if dq is None:
+        return g.ravel(), None
+    k = dq.shape[0]
+    dd = dq[:, tb][:, :, wj] - dq[:, ta][:, :, wj]  # (k, S, 2)
+    dsw = -(d / W)[None] * dd
+    dth5 = np.einsum("knj,j->kn", dq, _theta_map(r)[:, 4])  # (k, N)
+    dpw = (s5 * c5)[ends][None] * dth5[:, ends] / P  # (k, S, 2)
+    w_s, w_p = 0.5 + 0.5 * half / root, 0.5 - 0.5 * half / root  # (S, joint, end)
+    J = w_s[None] * dsw[:, :, :, None] + w_p[None] * dpw[:, :, None, :]  # (k, S, joint, end)
+    return g.ravel(), J.reshape(k, -1).T
+
+
 def continuity_rows(problem, res, derivatives=True, allow=None, rows=None):
     """The rows ``g`` ``(M,)`` and their Jacobian ``(M, k)`` (see the module text).
 
@@ -259,6 +315,14 @@ def continuity_rows(problem, res, derivatives=True, allow=None, rows=None):
             per_a = np.einsum("ei,ei->e", da[a], u[b]) / WRIST_SCALE
             per_b = np.einsum("ei,ei->e", u[a], da[b]) / WRIST_SCALE
             Js[-1] = problem.jacobian(Js[-1], a, per_a, b, per_b)
+
+    # transfer wrist rows: a cell's steps from one station to the next (no flip: the swing of
+    # q4 and q6 small or the wrist bent at both ends); a cell has no per-pose tool angles
+    if transfers.size:
+        gw, Jw = _transfer_wrist(problem, q, dq, transfers)
+        gs.append(gw)
+        if derivatives:
+            Js.append(Jw)
 
     # transfer rows: a cell's steps from one station to the next, joints of less than a turn
     # (a cell has no per-pose tool angles: no ``diag`` here)
@@ -338,6 +402,11 @@ def _rows_jacobian(problem, res, rows, chart, allow=None):
         ia, ib = inv[: ea.size], inv[ea.size :]
         ddot = np.einsum("kei,ei->ke", du[:, ia], u[ib]) + np.einsum("ei,kei->ke", u[ia], du[:, ib])
         J[sel] = (ddot / WRIST_SCALE).T
+    # transfer wrist rows (a cell's step, q4/q6, end): the block's own products, then its rows
+    if transfers.size:
+        sel, loc = block(4 * transfers.size)
+        if loc.size:
+            J[sel] = _transfer_wrist(problem, q, dq, transfers)[1][loc]
     # transfer rows (a cell's step, joint of less than a turn)
     if transfers.size and narrow.any():
         nn = joints[narrow]
