@@ -159,6 +159,15 @@ class Cell:
         grids = [(s.job.index, s.job.operation) for s in self.stations]
         return visit_sequence(self.visit_groups(), grids)
 
+    def order_text(self):
+        """The visiting order for a text line: ``input, output, fixture`` (station by station) or
+        ``input and output interleaved, fixture``."""
+        parts = []
+        for g in self.visit_groups():
+            names = [self.stations[i].name for i in g]
+            parts.append(names[0] if len(names) == 1 else f"{' and '.join(names)} interleaved")
+        return ", ".join(parts)
+
     def order_document(self):
         """``order`` as declared, for JSON: station names, an interleaved group as
         ``{"interleave": [names]}``."""

@@ -434,11 +434,10 @@ def cell_report_markdown(cell, out, before, after, plot_files=(), timing=True):
         "not_found": f"**no feasible frame found** from {starts} start{'s' if starts != 1 else ''} "
         "(not a proof that none exists)",
     }[verdict_key]
-    names = [cell.stations[i].name for i in cell.visit]
     L = [f"# cellplace optimize: {cell.name} (cell)", ""]
     L.append(
         f"Cell `{Path(cell.file).as_posix()}`, robot `{cell.robot.name}`, {len(cell.stations)} stations "
-        f"({', '.join(names)}, in visiting order), {after.n} poses. Result: {verdict} "
+        f"({cell.order_text()}, in visiting order), {after.n} poses. Result: {verdict} "
         f"({after.n_feasible}/{after.n} poses feasible under the exact check). Grid indices (k, l) count from 0."
     )
     L.append("")

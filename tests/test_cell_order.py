@@ -105,6 +105,8 @@ def test_default_is_station_by_station_and_interleave_goes_position_by_position(
     assert mixed.visit == [0, 1, 2] and mixed.visit_groups() == [[0, 1], [2]]
     assert mixed.order_document() == [{"interleave": ["input", "output"]}, "fixture"]
     assert mixed.sequence().tolist() == [[0, 0], [0, 1], [1, 0], [0, 2], [0, 3], [1, 1], [0, 4], [0, 5], [2, 0]]
+    assert plain.order_text() == "input, output, fixture"
+    assert mixed.order_text() == "input and output interleaved, fixture"
     # the listed order inside the group decides who goes first; the longer one may come first
     rev = _three("[fixture, {interleave: [output, input]}]")
     assert [rev.stations[i].name for i in rev.visit] == ["fixture", "output", "input"]
@@ -275,6 +277,23 @@ def test_optimiser_finds_one_motion_in_the_interleaved_order():
     after = check_result(mixed_cell, out)
     assert after.feasible and after.continuous and after.motion_poses[:2] == [(0, 0), (1, 0)]
     assert len(after.station_steps()) == 5
+
+
+def test_optimize_files_follow_the_interleaved_order(runner, tmp_path):
+    """``optimize --out`` of the interleaved cell: report.md names the order, poses.csv is in
+    the visiting order, result.yaml keeps the order key and checks one motion (exit 0)."""
+    path = tmp_path / "arc.yaml"
+    path.write_text(HEAD + ARC.replace("ORDER", INTERLEAVED).replace("FREE", "optimize: {variables: [x, y, a]}"))
+    out = tmp_path / "out"
+    res = runner.invoke(cli, ["optimize", str(path), "--out", str(out), "--no-plots"])
+    assert res.exit_code == 0, res.output
+    assert "motion: one motion over 2 stations" in res.output
+    assert "2 stations (a and b interleaved, in visiting order)" in (out / "report.md").read_text()
+    with open(out / "poses.csv", newline="") as fh:
+        assert [r["station"] for r in csv.DictReader(fh)] == ["a", "b"] * 3
+    assert "interleave: [a, b]" in (out / "result.yaml").read_text()
+    res = runner.invoke(cli, ["check", str(out / "result.yaml")])
+    assert res.exit_code == 0 and "motion: one motion over 2 stations" in res.output
 
 
 # --------------------------------------------------------------------------------------

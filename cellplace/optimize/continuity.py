@@ -237,8 +237,8 @@ def _transfer_wrist(problem, q, dq, transfers):
     k = dq.shape[0]
     dd = dq[:, tb][:, :, wj] - dq[:, ta][:, :, wj]  # (k, S, 2)
     dsw = -(d / W)[None] * dd
-    dth5 = np.einsum("knj,j->kn", dq, _theta_map(r)[:, 4])  # (k, N)
-    dpw = (s5 * c5)[ends][None] * dth5[:, ends] / P  # (k, S, 2)
+    dth5 = np.einsum("knj,j->kn", dq[:, ends.ravel()], _theta_map(r)[:, 4]).reshape(k, *ends.shape)  # (k, S, 2)
+    dpw = (s5 * c5)[ends][None] * dth5 / P  # (k, S, 2)
     w_s, w_p = 0.5 + 0.5 * half / root, 0.5 - 0.5 * half / root  # (S, joint, end)
     J = w_s[None] * dsw[:, :, :, None] + w_p[None] * dpw[:, :, None, :]  # (k, S, joint, end)
     return g.ravel(), J.reshape(k, -1).T
