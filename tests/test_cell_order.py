@@ -210,6 +210,11 @@ def test_arc_cell_is_one_motion_station_by_station_and_breaks_interleaved():
     # every a -> b step turns joint 1 by 190 deg (through the stop); b -> a by 150 deg (not)
     wraps1 = [(mixed.motion_poses[e.a], mixed.motion_poses[e.b]) for e in mixed.motion.events if e.joints == (0,)]
     assert wraps1 == [((0, 0), (1, 0)), ((0, 1), (1, 1)), ((0, 2), (1, 2))]
+    # and q6 (+-350 deg), turning the short way on every transfer, winds up: a's neighbouring
+    # positions 0 and 1 (visited with b's position 0 between them) are charted a turn apart
+    wraps6 = {(mixed.motion_poses[e.a], mixed.motion_poses[e.b]): e for e in mixed.motion.events if e.joints == (5,)}
+    assert len(mixed.motion.events) == 6 and ((0, 0), (0, 1)) in wraps6
+    assert np.degrees(wraps6[(0, 0), (0, 1)].travel[0]) == pytest.approx(320, abs=0.05)
 
 
 def test_check_names_the_interleaved_break_text_json_and_csv(runner, tmp_path):
@@ -493,14 +498,8 @@ def test_optimiser_now_finds_one_motion_across_a_transfer_flip(monkeypatch):
     assert 10.0 < q5 < 10.5  # just off the check's 10 deg: the nearest such layout
     near = out.result.distance
     assert 0.03 < near < 0.045
-    # without the rows (the same code, the transfer wrist block emptied): not found from the start
-    orig = oc._transfer_wrist
-
-    def without(problem, q, dq, transfers):
-        g, J = orig(problem, q, dq, transfers)
-        return g[:0], (None if J is None else J[:0])
-
-    monkeypatch.setattr(oc, "_transfer_wrist", without)
+    # without the rows (the same code, the transfer wrist block off): not found from the start
+    monkeypatch.setattr(oc, "TRANSFER_WRIST", False)
     old = optimize_cell_job(cell, tolerance=False, search={"starts": 0})
     assert not old.feasible and not check_result(cell, old).continuous
     old_search = optimize_cell_job(cell, tolerance=False)

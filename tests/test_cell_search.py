@@ -501,12 +501,17 @@ def test_auto_screens_every_combination_and_searches_the_best():
     assert out.result.starts == len(tried)  # one screening run each; the searched one's stage skipped
 
 
-def test_auto_searches_every_combination_tied_at_the_screening():
+def test_auto_searches_every_combination_tied_at_the_screening(monkeypatch):
     """cell-auto-keepout: both combinations fail from the start frames alike (the screening
     cannot tell them apart), so both get the global stage and the better searched one is
-    kept (their ``tried`` entries carry the searched results)."""
+    kept (their ``tried`` entries carry the searched results). The tie is that of the cell's
+    rows without the transfer wrist rows (turned off here: with them the two screenings'
+    failed ends differ by 0.2 mm, so only the better is searched, and this small budget finds
+    it one motion 275.8 mm from the start, where both were found 1355.7 mm away: measured)."""
+    from cellplace.optimize import continuity as oc
     from cellplace.optimize.multistart import rank
 
+    monkeypatch.setattr(oc, "TRANSFER_WRIST", False)
     cell = load_cell(JOBS / "cell-auto-keepout.yaml")
     _, out = _run(cell, budget=SearchSpec(starts=1, candidates=128, seed=0))
     tried = out.choice.tried

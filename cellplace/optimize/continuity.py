@@ -71,6 +71,7 @@ __all__ = [
     "FLIP_TRAVEL",
     "FLIP_BEND",
     "FLIP_EPS",
+    "TRANSFER_WRIST",
     "CHART_EPS",
     "KAPPA",
     "WRIST_SCALE",
@@ -95,6 +96,9 @@ FLIP_TRAVEL = ct.FLIP_SWING - 2 * ct.DEG
 FLIP_BEND = ct.FLIP_Q5 + 0.05 * ct.DEG
 #: the smoothing of the rows' max (their value is at most this below ``max(s, p)``)
 FLIP_EPS = 0.005
+#: whether a cell's transfers get the transfer wrist rows (False: as before they existed, to
+#: compare the two in tests and measurements)
+TRANSFER_WRIST = True
 #: the wrist rows' floor of ``u_a . u_b`` (0: q4 turns by at most 90 deg across a close pair)
 KAPPA = ct.WRIST_FLOOR
 #: the wrist rows are divided by this (sin^2 of 10 deg), so that they are of order one near the floor
@@ -318,7 +322,7 @@ def continuity_rows(problem, res, derivatives=True, allow=None, rows=None):
 
     # transfer wrist rows: a cell's steps from one station to the next (no flip: the swing of
     # q4 and q6 small or the wrist bent at both ends); a cell has no per-pose tool angles
-    if transfers.size:
+    if transfers.size and TRANSFER_WRIST:
         gw, Jw = _transfer_wrist(problem, q, dq, transfers)
         gs.append(gw)
         if derivatives:
@@ -403,7 +407,7 @@ def _rows_jacobian(problem, res, rows, chart, allow=None):
         ddot = np.einsum("kei,ei->ke", du[:, ia], u[ib]) + np.einsum("ei,kei->ke", u[ia], du[:, ib])
         J[sel] = (ddot / WRIST_SCALE).T
     # transfer wrist rows (a cell's step, q4/q6, end): the block's own products, then its rows
-    if transfers.size:
+    if transfers.size and TRANSFER_WRIST:
         sel, loc = block(4 * transfers.size)
         if loc.size:
             J[sel] = _transfer_wrist(problem, q, dq, transfers)[1][loc]
