@@ -34,6 +34,10 @@ __all__ = ["PhaseResult", "Recorder", "feasibility_phase", "criterion_phase", "M
 #: 0.125 (a move over 53 deg) joins before the re-solve (_Family.grow). (0.4 was as fast on the
 #: bundled jobs but lost hard job 7's per-pose feasible frame: benchmarks/hard_jobs.py)
 MOTION_SCREEN = 0.5
+#: evaluations kept per problem for every phase's cache (:meth:`_Cache._shared`): this many poses
+#: in all (at least 4 evaluations; a phase often starts at a point an earlier one evaluated dozens
+#: of evaluations before: the paper job 42 of its 367 points, with 4 kept none)
+SHARED_POSES = 16_000
 
 
 @dataclass
@@ -119,12 +123,46 @@ class _Cache:
         #: a value-only evaluation keeps its state, so that the derivatives at that point (the
         #: accepted trial point) are added without solving again (Problem.derive: the same bits)
         self.complete = self.lazy and getattr(problem, "can_derive", lambda: False)()
+        self._rkey = None  # the shared memo's key of (smoothing, reference): made at the first use
+
+    def _shared(self, key):
+        """``(memo, key)``: the evaluations shared by every cache of this problem with the same
+        smoothing and reference (a phase starts where the one before ended, at the point whose
+        derivatives that phase asked for last; the per-pose phase's two solves start at one
+        point): the same bits as evaluating again (the values never depend on the derivatives)."""
+        if self._rkey is None:
+            ref = self.reference
+            self._rkey = (
+                self.smoothing,
+                self.complete,
+                None if ref is None else np.asarray(ref, dtype=float).tobytes(),
+            )
+        problem = self.problem
+        owner = (id(problem), id(problem.motion), id(problem.flange2box), problem.configuration)
+        memo = problem.__dict__.get("_value_memo")
+        if memo is None or memo[0] != owner:
+            memo = (owner, {})
+            problem.__dict__["_value_memo"] = memo
+        return memo[1], (key, self._rkey)
+
+    def _keep(self, memo, mkey, res):
+        memo.pop(mkey, None)
+        memo[mkey] = res  # the newest last
+        while len(memo) > max(4, SHARED_POSES // max(self.problem.n_poses, 1)):
+            memo.pop(next(iter(memo)))
 
     def get(self, x, derivatives=True):
         x = np.asarray(x, dtype=float)[: self.problem.n_vars]  # an epigraph variable t moves no pose
         key = x.tobytes()
         if key == self.key:
             return self.res
+        memo = mkey = None
+        if self.lazy and key != self.vkey:
+            memo, mkey = self._shared(key)
+            found = memo.get(mkey)
+            if found is not None:  # evaluated by an earlier phase's cache: a new point of this phase
+                self.counter["nfev"] += 1
+                self.vres, self.vkey = found, key
         if not derivatives and self.lazy:
             if key != self.vkey:
                 more = {"keep": True} if self.complete else {}
@@ -133,7 +171,11 @@ class _Cache:
                 )
                 self.vkey = key
                 self.counter["nfev"] += 1
+                self._keep(memo, mkey, self.vres)
             return self.vres
+        if key == self.vkey and getattr(self.vres, "dq", None) is not None:  # shared with its derivatives
+            self.res, self.key = self.vres, key
+            return self.res
         if self.complete and key == self.vkey:  # the values are there: only the derivatives
             self.res = self.problem.derive(x, self.vres)
             self.key = key
@@ -142,6 +184,8 @@ class _Cache:
         if key != self.vkey:
             self.counter["nfev"] += 1
         self.key = key
+        if memo is not None:
+            self._keep(memo, mkey, self.res)
         return self.res
 
 

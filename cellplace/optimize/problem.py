@@ -456,6 +456,43 @@ def toward(problem: Problem, x_from, x_to, extra=0.0, samples=33) -> np.ndarray:
     return X[max(last, 0)]
 
 
+#: exact checks remembered per problem (:func:`_exact_memo`): a phase's end is checked again by
+#: the next step (its start), the result's frame by ``exact_status`` and ``pose_feasible``
+EXACT_MEMO = 4
+
+
+def _exact_memo(problem, x):
+    """``(memo, key)``: the problem's memo of exact checks (a dict, the last :data:`EXACT_MEMO`
+    points) and ``x``'s key. The memo belongs to this object only (a copy -- the per-pose
+    relaxation, a segment's sub-problem -- starts its own: the owner's id is part of it) and its
+    key holds what a caller may set on a problem (motion, poses, configuration, margin)."""
+    x = np.asarray(x, dtype=float)
+    owner = (id(problem), id(problem.motion), id(problem.flange2box), problem.configuration, problem.min_margin)
+    memo = problem.__dict__.get("_exact_memo")
+    if memo is None or memo[0] != owner:
+        memo = (owner, {})
+        problem.__dict__["_exact_memo"] = memo
+    return memo[1], x.tobytes()
+
+
+def _remember(memo, key, kind, value):
+    memo[(kind, key)] = value
+    while len(memo) > 2 * EXACT_MEMO:
+        memo.pop(next(iter(memo)))
+    return value
+
+
+def _exact_branch(problem, x):
+    """The exact transform of the problem's poses at ``x`` (remembered: the same object for the
+    same ``x``; its arrays are never written)."""
+    memo, key = _exact_memo(problem, x)
+    res = memo.get(("res", key))
+    if res is None:
+        flange2base = problem.flange2base(np.asarray(x, dtype=float)[None])[0]
+        res = _remember(memo, key, "res", problem.post(solve_branch(problem.robot, flange2base, problem.configuration)))
+    return res
+
+
 def exact_status(problem: Problem, x):
     """Exact check of every pose at ``x``: (feasible, worst limit margin (rad), v (N,), q (N, 6)).
 
@@ -463,13 +500,23 @@ def exact_status(problem: Problem, x):
     :func:`cellplace.kinematics.solve` returns at index s), and the design keys
     (``reach_margin``, ``min_elbow``, ``min_wrist``); the CLI and the tests check
     the result once more with the eight-branch transform. A problem with its own check
-    (several stations, :mod:`cellplace.optimize.cell`) decides.
+    (several stations, :mod:`cellplace.optimize.cell`) decides. The same point's check is
+    remembered (:func:`_exact_memo`; a pure function of the problem and ``x``): ``v`` and
+    ``q`` are fresh copies at every call.
     """
     if hasattr(problem, "exact"):
         return problem.exact(x)
+    memo, key = _exact_memo(problem, x)
+    out = memo.get(("status", key))
+    if out is None:
+        out = _remember(memo, key, "status", _exact_status(problem, x))
+    feasible, margin, v, q = out
+    return feasible, margin, v.copy(), q.copy()
+
+
+def _exact_status(problem, x):
     C = problem.box2world(x)
-    flange2base = problem.flange2base(np.asarray(x, dtype=float)[None])[0]
-    res = problem.post(solve_branch(problem.robot, flange2base, problem.configuration))
+    res = _exact_branch(problem, x)
     q = res.q
     r = problem.robot
     reach = res.status != kin.OUT_OF_REACH
@@ -519,8 +566,7 @@ def pose_feasible(problem: Problem, x) -> np.ndarray:
     if hasattr(problem, "pose_ok"):  # a cell (optimize/cell.py): several stations and configurations
         return problem.pose_ok(x)
     C = problem.box2world(x)
-    F = problem.flange2base(np.asarray(x, dtype=float)[None])[0]
-    res = problem.post(solve_branch(problem.robot, F, problem.configuration))
+    res = _exact_branch(problem, x)
     r = problem.robot
     margin = r.worst_margin(res.q)[0]
     ok = (res.status != kin.OUT_OF_REACH) & r.within_limits(res.q) & (margin >= problem.min_margin - 1e-9)
