@@ -401,7 +401,10 @@ def relaxed_criterion(problem, objective, x, q_ref, solver, maxiter, rec):
     through the start: SLSQP cannot step off into another basin); if its end is not one
     motion, the phase runs once more with the plain bounds (it may end in another per-pose
     optimum that is one motion) and that run is the one returned (its record counts both
-    solves' iterations and evaluations)."""
+    solves' iterations and evaluations) -- unless no point of the bounded solve reached the
+    narrowed bounds (:attr:`~.phases.PhaseResult.touched`): then the bounds' rows of SLSQP's QP
+    never acted, the plain solve would take the same steps (the paper job: every run's second
+    solve ended where its first did, 10 of each run's ~45 iterations) and it is not run."""
     from .phases import criterion_phase
     from .problem import exact_status
 
@@ -415,8 +418,8 @@ def relaxed_criterion(problem, objective, x, q_ref, solver, maxiter, rec):
         ph.nit, ph.nfev = ph.nit + nit, ph.nfev + nfev
         if exact[0] and motion_ok(problem, exact[3]):
             return ph, exact
-        if not ball or rec.exhausted:
-            break
+        if not ball or rec.exhausted or not ph.touched:
+            break  # (never touched: the plain bounds' solve would take the same steps to the same end)
         nit, nfev = ph.nit, ph.nfev
         if hasattr(rec, "iterates"):
             del rec.iterates[mark:]  # the caller's salvage looks along the returned phase's iterates only

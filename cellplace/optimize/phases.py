@@ -34,6 +34,9 @@ __all__ = ["PhaseResult", "Recorder", "feasibility_phase", "criterion_phase", "M
 #: 0.125 (a move over 53 deg) joins before the re-solve (_Family.grow). (0.4 was as fast on the
 #: bundled jobs but lost hard job 7's per-pose feasible frame: benchmarks/hard_jobs.py)
 MOTION_SCREEN = 0.5
+#: a point this near (times max(1, the half width)) a narrowed bound counts as touching it
+#: (:attr:`PhaseResult.touched`)
+BOUND_GAP = 1e-9
 #: evaluations kept per problem for every phase's cache (:meth:`_Cache._shared`): this many poses
 #: in all (at least 4 evaluations; a phase often starts at a point an earlier one evaluated dozens
 #: of evaluations before: the paper job 42 of its 367 points, with 4 kept none)
@@ -58,6 +61,10 @@ class PhaseResult:
     converged: bool = False
     x: np.ndarray | None = None
     t: float | None = None
+    #: whether the solver evaluated a point at (or within BOUND_GAP of) the bounds the objective
+    #: narrowed (:meth:`Objective.phase_bounds`); False: the narrowing never acted (the same solve
+    #: with the plain bounds takes the same steps, as the QP's bound rows stayed inactive)
+    touched: bool = False
 
     def as_dict(self) -> dict:
         """The plain record of :attr:`Result.phases` (``eps`` only for feasibility phases)."""
@@ -211,11 +218,15 @@ def _minimize(fun, jac, x0, constraints, bounds, solver, maxiter, callback):
     # constraints defined once, for both solvers; empty ones are dropped
     if solver == "slsqp":  # SLSQP is dense: a sparse Jacobian (per-pose tool angles) as an array
         constraints = [(c_fun, _dense(c_jac)) for c_fun, c_jac in constraints]
-    cons = [NonlinearConstraint(c_fun, 0.0, np.inf, jac=c_jac) for c_fun, c_jac in constraints if np.size(c_fun(x0))]
+    constraints = [(c_fun, c_jac) for c_fun, c_jac in constraints if np.size(c_fun(x0))]
     b = Bounds(bounds[:, 0], bounds[:, 1])
     if solver == "slsqp":
+        # SLSQP's own constraint form: minimize turns a NonlinearConstraint into it anyway (its
+        # values minus the lower bound 0.0, the same bits), after evaluating it at x0 once more
+        cons = [{"type": "ineq", "fun": c_fun, "jac": c_jac} for c_fun, c_jac in constraints]
         opts = {"maxiter": maxiter, "ftol": 1e-7}
         return minimize(fun, x0, jac=jac, method="SLSQP", bounds=b, constraints=cons, options=opts, callback=callback)
+    cons = [NonlinearConstraint(c_fun, 0.0, np.inf, jac=c_jac) for c_fun, c_jac in constraints]
     opts = {"maxiter": maxiter * 3, "gtol": 1e-7, "xtol": 1e-9}
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -325,6 +336,21 @@ def criterion_phase(
     # rows (a tolerance, design keys), the optimum may lie farther from C0 than x
     bounds = objective.phase_bounds(problem, x, solver) if ball and not extra else problem.layout.bounds
     x_start = x
+    narrowed = np.flatnonzero(
+        (bounds[:, 0] > problem.layout.bounds[:, 0]) | (bounds[:, 1] < problem.layout.bounds[:, 1])
+    )
+    watch = {"touched": False}
+    if narrowed.size:  # whether any point the solver evaluated reached the narrowed bounds
+        lo, hi = bounds[narrowed, 0], bounds[narrowed, 1]
+        gap = BOUND_GAP * np.maximum(1.0, 0.5 * (hi - lo))
+        plain_fun = fun
+
+        def fun(xx):
+            if not watch["touched"]:
+                z = np.asarray(xx)[narrowed]
+                watch["touched"] = bool(np.any(z - lo <= gap) or np.any(hi - z <= gap))
+            return plain_fun(xx)
+
     if objective.epigraph:
         t0, t_bounds = objective.epigraph_start(problem, cache.get(np.concatenate([x, [0.0]])), margin)
         bounds = np.vstack([bounds, t_bounds])
@@ -338,6 +364,7 @@ def criterion_phase(
     x2 = np.asarray(out.x[:k], dtype=float)
     exact = exact_status(problem, x2)
     ph = _phase_record(objective.name, None, out, rec, nit0, nfev0, exact[0], x2)
+    ph.touched = watch["touched"]
     if objective.epigraph:
         ph.t = float(out.x[k])
     return ph, exact
