@@ -212,7 +212,8 @@ def virtual_forearm(g, r):
     d4abs = abs(g.d4)
     grow = g.L3 < lmin
     shrink = g.L3 > lmax
-    if (grow | shrink).any():
+    acts = bool((grow | shrink).any())
+    if acts:
         w = np.where(grow, np.sqrt(np.maximum(lmin * lmin - a3 * a3, 0.0)), d4abs)
         w = np.where(shrink, np.sqrt(np.maximum(lmax * lmax - a3 * a3, 0.0)), w)
         L = np.sqrt(a3 * a3 + w * w)
@@ -223,10 +224,11 @@ def virtual_forearm(g, r):
     inv2 = 1.0 / (2 * a2 * L)
     omc = np.clip((a2 + L - r) * (a2 + L + r) * inv2, 0.0, 2.0)
     opc = np.clip((r - a2 + L) * (r + a2 - L) * inv2, 0.0, 2.0)
-    outer = grow & (r >= aa2)  # stretched: cos(phi) = sign(a2)
-    inner = (grow & (r < aa2)) | shrink  # folded: cos(phi) = -sign(a2)
-    omc = np.where(outer if a2 > 0 else inner, 0.0, omc)
-    opc = np.where(inner if a2 > 0 else outer, 0.0, opc)
+    if acts:  # (nowhere: both masks are empty, omc and opc stay)
+        outer = grow & (r >= aa2)  # stretched: cos(phi) = sign(a2)
+        inner = (grow & (r < aa2)) | shrink  # folded: cos(phi) = -sign(a2)
+        omc = np.where(outer if a2 > 0 else inner, 0.0, omc)
+        opc = np.where(inner if a2 > 0 else outer, 0.0, opc)
     residual = np.maximum(np.abs(L - aa2) - r, 0.0) * (shrink & (w == 0.0))
     return grow, shrink, w, L, w - d4abs, 0.5 * (opc - omc), np.sqrt(omc * opc), residual
 

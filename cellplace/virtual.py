@@ -196,7 +196,9 @@ def _solve_values(robot, flange2base, s, smoothing, reference):
 
     if wb:
         th4, th5, th6 = th4 + np.pi, -th5, th6 + np.pi
-    theta = np.stack([th1, th2, th3, th4, th5, th6], axis=-1)
+    theta = np.empty(th1.shape + (6,))  # the columns (as np.stack along the last axis, fewer calls)
+    for i, th in enumerate((th1, th2, th3, th4, th5, th6)):
+        theta[..., i] = th
     q = robot.q_from_theta(theta)
     if reference is None:
         q = robot.wrap_into_limits(q)
@@ -314,7 +316,9 @@ def _derive(st, dwcp, domega, res):
     if st["wb"]:
         dth5 = -dth5
 
-    dtheta = np.stack([dth1, dth2, dth3, dth4, dth5, dth6], axis=-1)
+    dtheta = np.empty(np.shape(dth1) + (6,))  # as np.stack along the last axis
+    for i, dth in enumerate((dth1, dth2, dth3, dth4, dth5, dth6)):
+        dtheta[..., i] = dth
     dq = dtheta * robot.signs
     for i, j, f in robot.couplings_inv:
         dq[..., i] += f * dq[..., j]

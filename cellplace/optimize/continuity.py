@@ -146,6 +146,31 @@ class MotionContinuity(_Constraint):
         return g, (_with_t(J, 0.0, epigraph) if derivatives else None)
 
 
+def _chart_constants(problem):
+    """``(mid (6,), joints, H, narrow)`` of :func:`_chart` that depend on the problem only (its
+    robot's limits, its margins), kept on the problem (a copy with other margins or another
+    robot makes its own): the middle of each range, the joints of at most a turn, their half
+    range less the margin and CHART_EPS, which of them are under a turn."""
+    r = problem.robot
+    owner = (id(problem), id(r), getattr(problem, "min_margin", None))
+    kept = problem.__dict__.get("_chart_constants")
+    if kept is not None and kept[0] == owner:
+        return kept[1]
+    half = 0.5 * (r.upper - r.lower)
+    mid = 0.5 * (r.upper + r.lower)
+    joints = np.flatnonzero(r.upper - r.lower <= 2 * np.pi + 1e-9)
+    # CHART_EPS from the stop, so that the check's chart (to 1e-9) sees the same side. A joint
+    # whose values spread less than CHART_EPS is one chart wherever it is (the paper robot's
+    # q4 = 180 at every pose, on its stop): its rows are the constant H / 2 (a row of value 0
+    # with a noise gradient would only confuse the solver's QP).
+    H = (half[joints] - problem.joint_margins()[joints]) - CHART_EPS
+    narrow = (r.upper - r.lower)[joints] < 2 * np.pi - 1e-9  # one in-limit value: transfer rows
+    for a in (mid, joints, H, narrow):
+        a.setflags(write=False)
+    problem.__dict__["_chart_constants"] = (owner, (mid, joints, H, narrow))
+    return mid, joints, H, narrow
+
+
 def _chart(problem, q, allow=None):
     """The chart rows' quantities (see the module text): ``(joints, transfers, narrow, c, H,
     still)``: the joints of at most a turn, a cell's transfer positions, which of those joints
@@ -153,16 +178,11 @@ def _chart(problem, q, allow=None):
     range less the margin and CHART_EPS (``(nj,)``, or ``(N, nj)`` less ``allow`` as in
     :func:`continuity_rows`), ``still`` the joints whose values spread less than CHART_EPS."""
     pairs = problem.motion
-    r = problem.robot
     seq = slice(None) if pairs.order is None else pairs.order  # the visiting order (chart rows)
-    half = 0.5 * (r.upper - r.lower)
-    mid = 0.5 * (r.upper + r.lower)
-    joints = np.flatnonzero(r.upper - r.lower <= 2 * np.pi + 1e-9)
-    H = half[joints] - problem.joint_margins()[joints]
+    mid, joints, H, narrow = _chart_constants(problem)
     # chart rows: every pose, on one chart along the visiting order (see the module text)
     ql = q[seq][:, joints]
     transfers = pairs.transfers if pairs.transfers is not None and ql.shape[0] else np.zeros(0, int)
-    narrow = (r.upper - r.lower)[joints] < 2 * np.pi - 1e-9  # one in-limit value: transfer rows
     if ql.shape[0]:
         steps = _wrap(np.diff(ql, axis=0))
         if transfers.size and narrow.any():  # the chart goes on across a transfer (module text)
@@ -178,11 +198,6 @@ def _chart(problem, q, allow=None):
         spread = unwrapped.max(axis=0) - unwrapped.min(axis=0)
     else:
         c, spread = ql, np.zeros(len(joints))
-    # CHART_EPS from the stop, so that the check's chart (to 1e-9) sees the same side. A joint
-    # whose values spread less than CHART_EPS is one chart wherever it is (the paper robot's
-    # q4 = 180 at every pose, on its stop): its rows are the constant H / 2 (a row of value 0
-    # with a noise gradient would only confuse the solver's QP).
-    H = H - CHART_EPS
     if allow is not None:
         H = np.maximum(H - allow[:, joints], 1e-6)  # (N, J)
     return joints, transfers, narrow, c, H, spread < CHART_EPS
@@ -207,7 +222,7 @@ def continuity_rows(problem, res, derivatives=True, allow=None, rows=None):
     q = res.q
     dq = res.dq if derivatives else None  # (k, N, 6)
     seq = slice(None) if pairs.order is None else pairs.order  # the visiting order (chart rows)
-    mid = 0.5 * (r.upper + r.lower)
+    mid = _chart_constants(problem)[0]
     chart = _chart(problem, q, allow)
     joints, transfers, narrow, c, H, still = chart
     gs, Js = [], []

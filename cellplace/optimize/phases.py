@@ -34,6 +34,8 @@ __all__ = ["PhaseResult", "Recorder", "feasibility_phase", "criterion_phase", "M
 #: 0.125 (a move over 53 deg) joins before the re-solve (_Family.grow). (0.4 was as fast on the
 #: bundled jobs but lost hard job 7's per-pose feasible frame: benchmarks/hard_jobs.py)
 MOTION_SCREEN = 0.5
+#: SLSQP's status when it stopped on its iteration limit
+SLSQP_ITERATION_LIMIT = 9
 #: a point this near (times max(1, the half width)) a narrowed bound counts as touching it
 #: (:attr:`PhaseResult.touched`)
 BOUND_GAP = 1e-9
@@ -196,8 +198,12 @@ class _Cache:
         return self.res
 
 
-def _solve_screened(fun, jac, x0, families, bounds, solver, maxiter, callback, rounds=6):
-    """Minimise with screened constraint families; re-solve while screening missed rows."""
+def _solve_screened(fun, jac, x0, families, bounds, solver, maxiter, callback, rounds=6, limit_ends=False):
+    """Minimise with screened constraint families; re-solve while screening missed rows.
+
+    ``limit_ends``: a solve that stopped on its iteration limit (SLSQP's status 9) ends the
+    phase even if rows joined (the one-motion phase: from there SLSQP cycles through
+    incompatible linearised rows, and each re-solve only spent the cap again)."""
     for fam in families:
         fam.screen(x0)
     x = x0
@@ -208,6 +214,8 @@ def _solve_screened(fun, jac, x0, families, bounds, solver, maxiter, callback, r
         x = np.asarray(out.x, dtype=float)
         grown = [fam.grow(x) for fam in families]
         if not any(grown):
+            break
+        if limit_ends and solver == "slsqp" and int(getattr(out, "status", -1)) == SLSQP_ITERATION_LIMIT:
             break
     return out
 
@@ -360,7 +368,8 @@ def criterion_phase(
         xx = np.asarray(getattr(xk, "x", xk))
         rec(objective.name, fun(xx), families, xx)
 
-    out = _solve_screened(fun, jac, x_start, families, bounds, solver, maxiter, cb)
+    motion_rows = any(type(c).__name__ == "MotionContinuity" for c in cons)
+    out = _solve_screened(fun, jac, x_start, families, bounds, solver, maxiter, cb, limit_ends=motion_rows)
     x2 = np.asarray(out.x[:k], dtype=float)
     exact = exact_status(problem, x2)
     ph = _phase_record(objective.name, None, out, rec, nit0, nfev0, exact[0], x2)
