@@ -367,3 +367,177 @@ def test_branch_signs_once_per_geometry_the_same_values():
     Geo = namedtuple("Geo", "front s1 a2")
     srho, sphi = branch_signs(Geo(-1.0, 1.0, -0.3))
     assert srho.tolist() == [-1.0, 1.0] and sphi.tolist() == [[-1.0, 1.0], [1.0, -1.0]]
+
+
+# -- third round (branch s4-speed): remembered checks and evaluations, fewer solves ------------
+
+
+def _paper():
+    return problem_from_job(load_job(JOBS / "paper-5x6.yaml"))
+
+
+#: the paper job at "350 -125 0 0 0 0": feasible per pose, joint 6 wraps (not one motion)
+PAPER_PER_POSE = np.array([0.35, -0.125, 0.0, 0.0])
+
+
+@pytest.mark.parametrize("first", ["full", "relaxed"])
+def test_exact_status_remembered_per_problem_object(first):
+    """exact_status of a point is remembered on the problem: the same verdict, margin and joints
+    as a fresh problem's check, fresh arrays at every call (writing one changes nothing), and the
+    per-pose relaxation (a copy without the motion) gets its own verdict in either order."""
+    from cellplace.optimize.continuity import relaxed
+
+    problem = _paper()
+    free = relaxed(problem)
+    order = [problem, free] if first == "full" else [free, problem]
+    got = {id(p): exact_status(p, PAPER_PER_POSE) for p in order}
+    assert got[id(problem)][0] is False and got[id(free)][0] is True  # one motion only removes frames
+    fresh = _paper()
+    want = exact_status(fresh, PAPER_PER_POSE)
+    again = exact_status(problem, PAPER_PER_POSE)
+    for a, b, c in zip(got[id(problem)], want, again):
+        assert np.array_equal(a, b) and np.array_equal(a, c)
+    again[3][:] = 0.0  # the caller's copy
+    assert np.array_equal(exact_status(problem, PAPER_PER_POSE)[3], want[3])
+    problem.min_margin = 0.5  # a changed problem is checked anew
+    assert exact_status(problem, PAPER_PER_POSE)[1] == want[1] and not exact_status(problem, PAPER_PER_POSE)[0]
+
+
+def test_shared_evaluations_leave_the_run_unchanged(monkeypatch):
+    """Every phase's cache shares the problem's evaluations (a phase starting where an earlier
+    one evaluated): the same iterations, evaluations counted, frame (bits) and history as with a
+    memo per cache, with fewer backward transforms."""
+    from cellplace import virtual
+
+    calls = []
+    solve = virtual.solve_branch
+
+    def spy(*args, **kwargs):
+        calls.append(1)
+        return solve(*args, **kwargs)
+
+    monkeypatch.setattr("cellplace.optimize.problem.solve_branch", spy)
+    job = load_job(JOBS / "grid-20x20-kr6-front.yaml")  # from C0: 6 of its 100 points met again
+    shared = optimize(problem_from_job(job), report_tolerance=False)
+    n_shared, calls[:] = len(calls), []
+    shared_memo = ph._Cache._shared
+    monkeypatch.setattr(ph._Cache, "_shared", lambda self, key: ({}, shared_memo(self, key)[1]))
+    alone = optimize(problem_from_job(job), report_tolerance=False)
+    assert (shared.nit, shared.nfev, shared.status) == (alone.nit, alone.nfev, alone.status)
+    assert np.array_equal(shared.x, alone.x)
+    assert [h["objective"] for h in shared.history] == [h["objective"] for h in alone.history]
+    assert n_shared < len(calls)
+
+
+def _per_pose_start():
+    from cellplace.optimize import objectives as objs
+    from cellplace.optimize.continuity import relaxed
+
+    free = relaxed(_paper())
+    x = PAPER_PER_POSE  # feasible per pose, 1157 mm from C0 (the per-pose optimum: 1024 mm)
+    assert exact_status(free, x)[0]
+    return free, objs.get("nearest"), x, exact_status(free, x)[3]
+
+
+def test_untouched_ball_bounds_take_the_plain_bounds_steps():
+    """The nearest phase's ball bounds: when no evaluated point reached them (touched False), the
+    solve with the plain bounds takes the same steps to the same end (so relaxed_criterion does
+    not run it); a box that cuts the path is touched."""
+    from cellplace.optimize import objectives as objs
+
+    free, obj, x, q = _per_pose_start()
+    ball, _ = ph.criterion_phase(free, obj, x, q, "slsqp", 100, ph.Recorder(10**6), ball=True)
+    plain, _ = ph.criterion_phase(free, obj, x, q, "slsqp", 100, ph.Recorder(10**6), ball=False)
+    assert not ball.touched and not plain.touched  # (plain bounds: nothing narrowed)
+    assert ball.nit == plain.nit and np.allclose(ball.x, plain.x, rtol=0, atol=1e-12)
+
+    class Tight(objs.Nearest):  # x's own value as the upper bound of y: the solver must meet it
+        def phase_bounds(self, problem, x0, solver="slsqp"):
+            b = problem.layout.bounds.copy()
+            b[1, 1] = x0[1]
+            return b
+
+    cut, _ = ph.criterion_phase(free, Tight(), x, q, "slsqp", 100, ph.Recorder(10**6), ball=True)
+    assert cut.touched
+
+
+def test_one_motion_phase_ends_at_an_iteration_limit(monkeypatch):
+    """_solve_screened re-solves while rows join; with ``limit_ends`` (the one-motion phase) not
+    after a solve that stopped on its iteration limit, which would only spend the cap again."""
+    from types import SimpleNamespace
+
+    class Growing:
+        def screen(self, x):
+            pass
+
+        def grow(self, x):
+            return True  # rows join after every solve
+
+        def fun(self, x):
+            return np.zeros(0)
+
+        def jac(self, x):
+            return np.zeros((0, 1))
+
+    for status, limit_ends, solves in ((9, True, 1), (9, False, 6), (0, True, 6)):
+        calls = []
+
+        def fake(fun, jac, x0, cons, bounds, solver, maxiter, cb, status=status):
+            calls.append(1)
+            return SimpleNamespace(x=x0, status=status)
+
+        monkeypatch.setattr(ph, "_minimize", fake)
+        ph._solve_screened(None, None, np.zeros(1), [Growing()], None, "slsqp", 10, None, limit_ends=limit_ends)
+        assert len(calls) == solves, (status, limit_ends)
+
+
+def test_cross_of_one_axis_is_np_cross():
+    from cellplace.optimize.variables import _cross
+
+    rng = np.random.default_rng(3)
+    for n in (1, 5, 333):
+        w = rng.normal(size=3)
+        rel = rng.normal(size=(n, 3)) * 10.0 ** rng.integers(-9, 4, size=(n, 3))
+        got = _cross(w, rel)
+        assert got.tobytes() == np.cross(w, rel).tobytes() and got.flags.c_contiguous
+
+
+def _old_virtual_forearm(g, r):
+    """virtual_forearm before its masks were skipped where the virtual axis acts nowhere."""
+    a2, a3 = g.a2, g.a3
+    aa2 = abs(a2)
+    lmin = np.abs(r - aa2)
+    lmax = r + aa2
+    d4abs = abs(g.d4)
+    grow = g.L3 < lmin
+    shrink = g.L3 > lmax
+    if (grow | shrink).any():
+        w = np.where(grow, np.sqrt(np.maximum(lmin * lmin - a3 * a3, 0.0)), d4abs)
+        w = np.where(shrink, np.sqrt(np.maximum(lmax * lmax - a3 * a3, 0.0)), w)
+        L = np.sqrt(a3 * a3 + w * w)
+    else:
+        w = np.full(r.shape, d4abs)
+        L = np.full(r.shape, g.L3)
+    inv2 = 1.0 / (2 * a2 * L)
+    omc = np.clip((a2 + L - r) * (a2 + L + r) * inv2, 0.0, 2.0)
+    opc = np.clip((r - a2 + L) * (r + a2 - L) * inv2, 0.0, 2.0)
+    outer = grow & (r >= aa2)
+    inner = (grow & (r < aa2)) | shrink
+    omc = np.where(outer if a2 > 0 else inner, 0.0, omc)
+    opc = np.where(inner if a2 > 0 else outer, 0.0, opc)
+    residual = np.maximum(np.abs(L - aa2) - r, 0.0) * (shrink & (w == 0.0))
+    return grow, shrink, w, L, w - d4abs, 0.5 * (opc - omc), np.sqrt(omc * opc), residual
+
+
+@pytest.mark.parametrize("name", ["paper-5x6", "staircase-puma560", "pallet-8x10-m20ia-edge"])
+def test_virtual_forearm_the_same_bits_with_and_without_the_virtual_axis(name):
+    from cellplace.ikcore import virtual_forearm
+
+    g = load_job(JOBS / f"{name}.yaml").robot.geometry
+    rng = np.random.default_rng(5)
+    lo, hi = abs(abs(g.a2) - g.L3), abs(g.a2) + g.L3
+    inside = rng.uniform(lo * 1.001, hi * 0.999, 50)
+    for r in (inside, np.concatenate([inside, rng.uniform(0.0, 2 * hi, 50)])):
+        new, old = virtual_forearm(g, r), _old_virtual_forearm(g, r)
+        for a, b in zip(new, old):
+            assert a.dtype == b.dtype and a.tobytes() == b.tobytes()

@@ -239,7 +239,8 @@ def continuity_rows(problem, res, derivatives=True, allow=None, rows=None):
 
     # travel rows: close pairs
     a, b = pairs.close[:, 0], pairs.close[:, 1]
-    delta = _wrap(q[b][:, joints] - q[a][:, joints])
+    qj = q[:, joints]  # (the same values as q[b][:, joints], one gather of the joints)
+    delta = _wrap(qj[b] - qj[a])
     T = TRAVEL if allow is None else np.maximum(TRAVEL - allow[a][:, joints] - allow[b][:, joints], 1e-6)
     gs.append(((T * T - delta * delta) / (2 * T)).ravel())
     if derivatives:

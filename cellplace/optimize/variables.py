@@ -66,6 +66,25 @@ class Block:
         return np.array(values, dtype=float)
 
 
+def _cross(w, rel):
+    """``np.cross(w, rel)`` of one axis ``w`` ``(3,)`` and points ``rel`` ``(N, 3)``: the same
+    products and differences in the same order (the same bits, a C-contiguous ``(N, 3)``),
+    without np.cross's broadcasting and axis moves (most of its time at a few hundred points)."""
+    out = np.empty(rel.shape)
+    tmp = np.empty(rel.shape[:-1])
+    r0, r1, r2 = rel[:, 0], rel[:, 1], rel[:, 2]
+    np.multiply(w[1], r2, out=out[:, 0])
+    np.multiply(w[2], r1, out=tmp)
+    out[:, 0] -= tmp
+    np.multiply(w[2], r0, out=out[:, 1])
+    np.multiply(w[0], r2, out=tmp)
+    out[:, 1] -= tmp
+    np.multiply(w[0], r1, out=out[:, 2])
+    np.multiply(w[1], r0, out=tmp)
+    out[:, 2] -= tmp
+    return out
+
+
 class BoxPose(Block):
     """The box frame ``C = Trans(x, y, z) Rz(a) Ry(b) Rx(c)`` (m, rad), ``free`` a subset
     of the six (indices into PARAMS) free within ``bounds``; the others stay at ``p0``.
@@ -111,7 +130,7 @@ class BoxPose(Block):
                 dom.append(np.zeros(3))
             else:
                 w = axes[k]
-                dwcp.append(np.einsum("ij,nj->ni", rot, np.cross(w, rel)))
+                dwcp.append(np.einsum("ij,nj->ni", rot, _cross(w, rel)))
                 dom.append(rot @ w)
         return np.stack(dwcp), np.stack(dom)
 
