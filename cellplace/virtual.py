@@ -249,27 +249,41 @@ def _derive(st, dwcp, domega, res):
 
     # ---- joint 1 -------------------------------------------------------------------
     dR2 = 2 * (px * dpx + py * dpy)
+    # (the masks are all or nothing at most points: then the where's are skipped, the same values)
     inside1 = gap > 0
-    drho = np.where(inside1, srho * dR2 / (2 * np.where(inside1, rho_abs, 1.0)), 0.0)
-    dlat = np.where(lat1 > 0, -dR2 / (2 * np.where(Rn > 0, Rn, 1.0)), 0.0)
-    R2s = np.where(on_axis, 1.0, px * px + py * py)
+    if inside1.all():
+        drho = srho * dR2 / (2 * rho_abs)
+    else:
+        drho = np.where(inside1, srho * dR2 / (2 * np.where(inside1, rho_abs, 1.0)), 0.0)
+    beside = lat1 > 0
+    if beside.any():
+        dlat = np.where(beside, -dR2 / (2 * np.where(Rn > 0, Rn, 1.0)), 0.0)
+    else:
+        dlat = np.zeros(np.broadcast_shapes(beside.shape, dR2.shape))
+    R2s = np.where(on_axis, 1.0, px * px + py * py) if on_axis.any() else px * px + py * py
     # theta1 = atan2(py, px) - atan2(ye, rho); rho^2 + ye^2 = max(R2, e^2)
     dth1 = (px * dpy - py * dpx) / R2s + ye * drho / np.maximum(R2s, e * e)
 
     # ---- arm plane: every arm rate is a per-pose coefficient (n,) times dr (m, n) ----------
     dux = drho
     duy = g.s1 * dpz
-    rs = np.where(r > 0, r, 1.0)
+    rs = r if (r > 0).all() else np.where(r > 0, r, 1.0)
     dr = (ux * dux + uy * duy) / rs
     dcos_raw = (r / (a2 * L3)) * dr
-    ws = np.where(w > 0, w, 1.0)
-    # w^2 = lmin^2 - a3^2 (grow) or lmax^2 - a3^2 (shrink), so dw = l dl / w
-    k_w = np.where(grow, (r - aa2) / ws, 0.0) + np.where(shrink, (r + aa2) / ws, 0.0)
-    k_w = np.where(w > 0, k_w, 0.0)
+    acts = grow | shrink
+    if acts.any():
+        ws = np.where(w > 0, w, 1.0)
+        # w^2 = lmin^2 - a3^2 (grow) or lmax^2 - a3^2 (shrink), so dw = l dl / w
+        k_w = np.where(grow, (r - aa2) / ws, 0.0) + np.where(shrink, (r + aa2) / ws, 0.0)
+        k_w = np.where(w > 0, k_w, 0.0)
+    else:  # the virtual axis acts nowhere: both terms are 0.0
+        k_w = np.zeros(np.shape(w))
     k_L = w * k_w / L
     dv = k_w * dr
     # c = (r^2 - a2^2 - L^2) / (2 a2 L); held at +-1 while the virtual axis acts
-    k_c = np.where(grow | shrink, 0.0, (r - L * k_L) / (a2 * L) - c * k_L / L)
+    k_c = (r - L * k_L) / (a2 * L) - c * k_L / L
+    if acts.any():
+        k_c = np.where(acts, 0.0, k_c)
     k_phi = sj * dphi_dc * k_c
     if (resid > 0).any():
         k_res = np.where(resid > 0, np.sign(L - aa2) * k_L - 1.0, 0.0)
@@ -280,10 +294,10 @@ def _derive(st, dwcp, domega, res):
     k_ax = k_L * cphi - L * sinphi * k_phi
     k_ay = k_L * sinphi + L * cphi * k_phi
     den = ax * ax + ay * ay
-    k_gamma = (ax * k_ay - ay * k_ax) / np.where(den > 0, den, 1.0)
+    k_gamma = (ax * k_ay - ay * k_ax) / (den if (den > 0).all() else np.where(den > 0, den, 1.0))
     den_b = a3 * a3 + w_dir * w_dir
-    k_beta = a3 * kb3 * dwdir_dv * k_w / np.where(den_b > 0, den_b, 1.0)
-    rr = np.where(r2 > 1e-300, r2, 1.0)
+    k_beta = a3 * kb3 * dwdir_dv * k_w / (den_b if (den_b > 0).all() else np.where(den_b > 0, den_b, 1.0))
+    rr = r2 if (r2 > 1e-300).all() else np.where(r2 > 1e-300, r2, 1.0)
     dth2 = (ux * duy - uy * dux) / rr - k_gamma * dr
     dth3 = (g.tau * (k_phi - k_beta)) * dr
     dth23 = dth2 + (k_phi - k_beta) * dr
