@@ -3,6 +3,7 @@
     python benchmarks/bench_motion.py                 # paper, grid 20x20, 3,000-pose box
     python benchmarks/bench_motion.py --jobs          # also every bundled job's distance
     python benchmarks/bench_motion.py --repeat 3
+    python benchmarks/bench_motion.py --only pg --split  # also where the CPU time goes (cProfile)
 
 Per job: the best wall time of ``--repeat`` calls of ``optimize_job`` (default budget: C0 and
 the global stage's starts, continuity on), the verdict, the distance to C0 (mm) and per run
@@ -60,7 +61,7 @@ def _runs(r):
     return rows
 
 
-def _one(label, job, repeat, end_to_end=None):
+def _one(label, job, repeat, end_to_end=None, split=False):
     optimize_job(job, report_tolerance=False)  # warm
     t, cpu, r = _best(lambda: optimize_job(job, report_tolerance=False), repeat)
     print(
@@ -78,7 +79,88 @@ def _one(label, job, repeat, end_to_end=None):
         print(f"{'  end to end in-process':<34} {te * 1e3:9.1f} ms (cpu {ce * 1e3:8.1f} ms)  check ok: {c.ok}")
     for line in _runs(r):
         print(line)
+    if split:
+        print("    CPU split (cProfile, own time):")
+        _split(lambda: optimize_job(job, report_tolerance=False))
     return t, cpu, r
+
+
+#: the split's buckets (``--split``): a profiled function's own time goes to the first bucket whose
+#: (file part, function names or None for all) matches it; numpy's work is its caller's own time
+SPLIT = [
+    ("global stage (search.py)", "cellplace/search.py", None),
+    ("global stage (search.py)", "cellplace/continuity.py", ("motion_penalty", "_wrapped")),
+    ("backward transform: values", "cellplace/virtual.py", ("_solve_values", "solve_branch")),
+    ("backward transform: values", "cellplace/ikcore.py", None),
+    ("backward transform: values", "cellplace/robot.py", None),
+    ("backward transform: derivatives", "cellplace/virtual.py", ("_derive", "branch_derivatives")),
+    ("backward transform: derivatives", "cellplace/optimize/variables.py", None),
+    ("continuity rows", "cellplace/optimize/continuity.py", ("continuity_rows", "_chart", "_rows_jacobian", "_wrap")),
+    ("exact motion check", "cellplace/continuity.py", None),
+    ("exact motion check", "cellplace/optimize/continuity.py", ("motion_ok", "motion_ok_many")),
+    ("limit and reach rows", "cellplace/optimize/problem.py", ("limit_margins", "reach_margins")),
+    ("segment search", "cellplace/optimize/segment.py", None),
+    ("SLSQP (QP and scipy's driver)", "scipy/optimize", None),
+    ("SLSQP (QP and scipy's driver)", "~", ("slsqp",)),  # the built-in QP step
+]
+
+
+def _label(func):
+    path, _line, name = func
+    path = path.replace("\\", "/")
+    name = name.strip("<>").split(" ")[-1]
+    for lab, part, names in SPLIT:
+        if part in path and (names is None or any(name == n or name.endswith("." + n) for n in names)):
+            return lab
+    return None
+
+
+def _glue(func):
+    """numpy's own Python functions and C builtins other than SLSQP's: their time is their callers'."""
+    path = func[0].replace("\\", "/")
+    return _label(func) is None and ("/numpy/" in path or path == "~")
+
+
+def _split(fn):
+    """Print the CPU split of ``fn()`` (cProfile: each function's own time, numpy's glue given to
+    its callers in proportion; the profiler's overhead inflates the many small calls: shares only)."""
+    import cProfile
+    import pstats
+
+    prof = cProfile.Profile()
+    prof.enable()
+    fn()
+    prof.disable()
+    stats = pstats.Stats(prof).stats
+    buckets, total = {}, 0.0
+
+    def give(func, t, depth=0):
+        if _glue(func) and depth < 20:
+            callers = stats[func][4]
+            share = sum(c[2] for c in callers.values())
+            if share > 0:
+                for caller, c in callers.items():
+                    give(caller, t * c[2] / share, depth + 1)
+                return
+        label = _label(func) or "other (phases, objectives, records)"
+        buckets[label] = buckets.get(label, 0.0) + t
+
+    for func, (_cc, _nc, tt, _ct, _callers) in stats.items():
+        total += tt
+        give(func, tt)
+    print("      by kind of work (a transform counts as one wherever it is called from):")
+    for label, t in sorted(buckets.items(), key=lambda kv: -kv[1]):
+        print(f"        {label:<46} {100 * t / total:5.1f} %")
+    print("      by stage (cumulative, inclusive):")
+    stages = {
+        "global stage (search_starts)": ("multistart.py", "search_starts"),
+        "local solves (SLSQP/trust-constr calls)": ("phases.py", "_minimize"),
+        "exact checks (exact_status)": ("problem.py", "exact_status"),
+        "segment searches (nearest_on_segment)": ("segment.py", "nearest_on_segment"),
+    }
+    for label, (part, name) in stages.items():
+        ct = sum(v[3] for k, v in stats.items() if k[2] == name and part in k[0])
+        print(f"        {label:<46} {100 * ct / total:5.1f} %")
 
 
 def main():
@@ -86,14 +168,17 @@ def main():
     parser.add_argument("--repeat", type=int, default=3)
     parser.add_argument("--jobs", action="store_true", help="also every bundled job (jobs/*.yaml, no cells)")
     parser.add_argument("--only", default="pgs", help="p paper, g grid 20x20, s 3,000-pose box (default pgs)")
+    parser.add_argument("--split", action="store_true", help="also the CPU split of one call per job (cProfile)")
     args = parser.parse_args()
     t0 = time.perf_counter()
     print(f"cellplace from {Path(cellplace.__file__).parent}; load average {os.getloadavg()[0]:.1f}")
     if "p" in args.only:
         paper = ROOT / "jobs" / "paper-5x6.yaml"
-        _one("paper-5x6", load_job(paper), args.repeat, end_to_end=paper)
+        _one("paper-5x6", load_job(paper), args.repeat, end_to_end=paper, split=args.split)
     if "g" in args.only:
-        _one("grid-20x20-kr6-front", load_job(ROOT / "jobs" / "grid-20x20-kr6-front.yaml"), args.repeat)
+        _one(
+            "grid-20x20-kr6-front", load_job(ROOT / "jobs" / "grid-20x20-kr6-front.yaml"), args.repeat, split=args.split
+        )
     if "s" in args.only:
         _one("box 3,000 poses (scale_job)", _scale_job(3000), max(1, args.repeat // 2))
     if args.jobs:

@@ -178,14 +178,20 @@ def joint1(px, py, rho, ye, srho):
     """
     R = np.sqrt(px * px + py * py)
     on_axis = R < 1e-15
-    Rs = np.where(on_axis, 1.0, R)
-    ca = np.where(on_axis, 1.0, px / Rs)
-    sa = np.where(on_axis, 0.0, py / Rs)
+    if on_axis.any():  # (else the where's below are skipped: the same values, fewer calls)
+        Rs = np.where(on_axis, 1.0, R)
+        ca = np.where(on_axis, 1.0, px / Rs)
+        sa = np.where(on_axis, 0.0, py / Rs)
+    else:
+        ca, sa = px / R, py / R
     G = np.sqrt(rho * rho + ye * ye)
     flat = G == 0.0
-    Gs = np.where(flat, 1.0, G)
-    cg = np.where(flat, srho, rho / Gs)
-    sg = np.where(flat, 0.0, ye / Gs)
+    if flat.any():
+        Gs = np.where(flat, 1.0, G)
+        cg = np.where(flat, srho, rho / Gs)
+        sg = np.where(flat, 0.0, ye / Gs)
+    else:
+        cg, sg = rho / G, ye / G
     c1 = ca * cg + sa * sg
     s1 = sa * cg - ca * sg
     return c1, s1, np.arctan2(s1, c1)
@@ -260,6 +266,8 @@ def unit(c, s):
     """
     nn = np.sqrt(c * c + s * s)
     ok = nn > 1e-300
+    if ok.all():  # (the same values without the where's)
+        return c / nn, s / nn
     nn = np.where(ok, nn, 1.0)
     return np.where(ok, c / nn, 1.0), np.where(ok, s / nn, 0.0)
 
