@@ -122,12 +122,12 @@ def _glue(func):
 
 
 def _split(fn):
-    """Print the CPU split of ``fn()`` (cProfile: each function's own time, numpy's glue given to
+    """Print the CPU split of ``fn()`` (cProfile on the process's CPU clock: each function's own time, numpy's glue given to
     its callers in proportion; the profiler's overhead inflates the many small calls: shares only)."""
     import cProfile
     import pstats
 
-    prof = cProfile.Profile()
+    prof = cProfile.Profile(time.process_time)  # CPU time: a shared machine's waits left out
     prof.enable()
     fn()
     prof.disable()

@@ -439,26 +439,32 @@ def _per_pose_start():
     return free, objs.get("nearest"), x, exact_status(free, x)[3]
 
 
-def test_untouched_ball_bounds_take_the_plain_bounds_steps():
-    """The nearest phase's ball bounds: when no evaluated point reached them (touched False), the
-    solve with the plain bounds takes the same steps to the same end (so relaxed_criterion does
-    not run it); a box that cuts the path is touched."""
-    from cellplace.optimize import objectives as objs
+def test_per_pose_second_solve_only_where_the_ball_narrowed_the_bounds(monkeypatch):
+    """The per-pose phase solves within the nearest ball and, when that optimum is not one motion,
+    once more with the plain bounds -- unless the ball narrowed nothing (trust-constr keeps the
+    plain bounds): then the second solve would be the same problem from the same start."""
+    from cellplace.optimize.continuity import relaxed_criterion
 
     free, obj, x, q = _per_pose_start()
     ball, _ = ph.criterion_phase(free, obj, x, q, "slsqp", 100, ph.Recorder(10**6), ball=True)
     plain, _ = ph.criterion_phase(free, obj, x, q, "slsqp", 100, ph.Recorder(10**6), ball=False)
-    assert not ball.touched and not plain.touched  # (plain bounds: nothing narrowed)
-    assert ball.nit == plain.nit and np.allclose(ball.x, plain.x, rtol=0, atol=1e-12)
+    trust, _ = ph.criterion_phase(free, obj, x, q, "trust-constr", 10, ph.Recorder(10**6), ball=True)
+    assert ball.narrowed and not plain.narrowed and not trust.narrowed
+    calls = []
+    phase = ph.criterion_phase
 
-    class Tight(objs.Nearest):  # x's own value as the upper bound of y: the solver must meet it
-        def phase_bounds(self, problem, x0, solver="slsqp"):
-            b = problem.layout.bounds.copy()
-            b[1, 1] = x0[1]
-            return b
+    def spy(*args, **kwargs):
+        calls.append(args[4])  # the solver
+        return phase(*args, **kwargs)
 
-    cut, _ = ph.criterion_phase(free, Tight(), x, q, "slsqp", 100, ph.Recorder(10**6), ball=True)
-    assert cut.touched
+    monkeypatch.setattr(ph, "criterion_phase", spy)
+    problem = _paper()
+    q0 = exact_status(problem, PAPER_PER_POSE)[3]
+    for solver, maxiter, solves in (("slsqp", 100, 2), ("trust-constr", 10, 1)):
+        calls.clear()
+        out, first = relaxed_criterion(problem, obj, PAPER_PER_POSE, q0, solver, maxiter, ph.Recorder(10**6))
+        assert first is None and out.name == "nearest per pose"  # the per-pose optimum is not one motion
+        assert calls == [solver] * solves
 
 
 def test_one_motion_phase_ends_at_an_iteration_limit(monkeypatch):

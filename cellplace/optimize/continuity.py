@@ -417,10 +417,12 @@ def relaxed_criterion(problem, objective, x, q_ref, solver, maxiter, rec):
     through the start: SLSQP cannot step off into another basin); if its end is not one
     motion, the phase runs once more with the plain bounds (it may end in another per-pose
     optimum that is one motion) and that run is the one returned (its record counts both
-    solves' iterations and evaluations) -- unless no point of the bounded solve reached the
-    narrowed bounds (:attr:`~.phases.PhaseResult.touched`): then the bounds' rows of SLSQP's QP
-    never acted, the plain solve would take the same steps (the paper job: every run's second
-    solve ended where its first did, 10 of each run's ~45 iterations) and it is not run."""
+    solves' iterations and evaluations) -- unless the ball narrowed no bound
+    (:attr:`~.phases.PhaseResult.narrowed`; trust-constr keeps the plain bounds): then the second
+    solve is the same problem from the same start, the same steps. (Skipping it also when no point
+    the solver evaluated reached the narrowed bounds was tried: mathematically the same steps, but
+    the QP's inactive bound rows change the last bits, and on hard jobs 28 and 31 of
+    benchmarks/trust.py runs then ended in other optima, 0.2-0.3 % farther: not kept.)"""
     from .phases import criterion_phase
     from .problem import exact_status
 
@@ -434,8 +436,8 @@ def relaxed_criterion(problem, objective, x, q_ref, solver, maxiter, rec):
         ph.nit, ph.nfev = ph.nit + nit, ph.nfev + nfev
         if exact[0] and motion_ok(problem, exact[3]):
             return ph, exact
-        if not ball or rec.exhausted or not ph.touched:
-            break  # (never touched: the plain bounds' solve would take the same steps to the same end)
+        if not ball or rec.exhausted or not ph.narrowed:
+            break  # (nothing narrowed, e.g. trust-constr: the plain solve is the same problem again)
         nit, nfev = ph.nit, ph.nfev
         if hasattr(rec, "iterates"):
             del rec.iterates[mark:]  # the caller's salvage looks along the returned phase's iterates only

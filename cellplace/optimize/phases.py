@@ -36,9 +36,6 @@ __all__ = ["PhaseResult", "Recorder", "feasibility_phase", "criterion_phase", "M
 MOTION_SCREEN = 0.5
 #: SLSQP's status when it stopped on its iteration limit
 SLSQP_ITERATION_LIMIT = 9
-#: a point this near (times max(1, the half width)) a narrowed bound counts as touching it
-#: (:attr:`PhaseResult.touched`)
-BOUND_GAP = 1e-9
 #: evaluations kept per problem for every phase's cache (:meth:`_Cache._shared`): this many poses
 #: in all (at least 4 evaluations; a phase often starts at a point an earlier one evaluated dozens
 #: of evaluations before: the paper job 42 of its 367 points, with 4 kept none)
@@ -63,10 +60,9 @@ class PhaseResult:
     converged: bool = False
     x: np.ndarray | None = None
     t: float | None = None
-    #: whether the solver evaluated a point at (or within BOUND_GAP of) the bounds the objective
-    #: narrowed (:meth:`Objective.phase_bounds`); False: the narrowing never acted (the same solve
-    #: with the plain bounds takes the same steps, as the QP's bound rows stayed inactive)
-    touched: bool = False
+    #: whether the objective narrowed the phase's bounds (:meth:`Objective.phase_bounds`); False:
+    #: the phase was the same problem as with the plain bounds
+    narrowed: bool = False
 
     def as_dict(self) -> dict:
         """The plain record of :attr:`Result.phases` (``eps`` only for feasibility phases)."""
@@ -344,21 +340,10 @@ def criterion_phase(
     # rows (a tolerance, design keys), the optimum may lie farther from C0 than x
     bounds = objective.phase_bounds(problem, x, solver) if ball and not extra else problem.layout.bounds
     x_start = x
-    narrowed = np.flatnonzero(
-        (bounds[:, 0] > problem.layout.bounds[:, 0]) | (bounds[:, 1] < problem.layout.bounds[:, 1])
-    )
-    watch = {"touched": False}
-    if narrowed.size:  # whether any point the solver evaluated reached the narrowed bounds
-        lo, hi = bounds[narrowed, 0], bounds[narrowed, 1]
-        gap = BOUND_GAP * np.maximum(1.0, 0.5 * (hi - lo))
-        plain_fun = fun
-
-        def fun(xx):
-            if not watch["touched"]:
-                z = np.asarray(xx)[narrowed]
-                watch["touched"] = bool(np.any(z - lo <= gap) or np.any(hi - z <= gap))
-            return plain_fun(xx)
-
+    # whether the objective narrowed the bounds (nearest with SLSQP); if not, the phase is the same
+    # problem as with the plain bounds (PhaseResult.narrowed)
+    layout_b = problem.layout.bounds
+    narrowed = bool(np.any((bounds[:, 0] > layout_b[:, 0]) | (bounds[:, 1] < layout_b[:, 1])))
     if objective.epigraph:
         t0, t_bounds = objective.epigraph_start(problem, cache.get(np.concatenate([x, [0.0]])), margin)
         bounds = np.vstack([bounds, t_bounds])
@@ -373,7 +358,7 @@ def criterion_phase(
     x2 = np.asarray(out.x[:k], dtype=float)
     exact = exact_status(problem, x2)
     ph = _phase_record(objective.name, None, out, rec, nit0, nfev0, exact[0], x2)
-    ph.touched = watch["touched"]
+    ph.narrowed = narrowed
     if objective.epigraph:
         ph.t = float(out.x[k])
     return ph, exact
