@@ -465,9 +465,20 @@ def _exact_memo(problem, x):
     """``(memo, key)``: the problem's memo of exact checks (a dict, the last :data:`EXACT_MEMO`
     points) and ``x``'s key. The memo belongs to this object only (a copy -- the per-pose
     relaxation, a segment's sub-problem -- starts its own: the owner's id is part of it) and its
-    key holds what a caller may set on a problem (motion, poses, configuration, margin)."""
+    key holds what a caller may set on a problem (motion, poses, cell limits, configuration, margin,
+    design keys)."""
     x = np.asarray(x, dtype=float)
-    owner = (id(problem), id(problem.motion), id(problem.flange2box), problem.configuration, problem.min_margin)
+    owner = (
+        id(problem),
+        id(problem.motion),
+        id(problem.flange2box),
+        id(problem.cell),
+        problem.configuration,
+        problem.min_margin,
+        problem.reach_margin,
+        problem.min_elbow,
+        problem.min_wrist,
+    )
     memo = problem.__dict__.get("_exact_memo")
     if memo is None or memo[0] != owner:
         memo = (owner, {})
