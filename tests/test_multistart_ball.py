@@ -224,7 +224,7 @@ def test_criterion_phase_bounds_plain_only_without_extra_rows(monkeypatch):
 
     seen = []
 
-    def fake(fun, jac, x0, families, bounds, solver, maxiter, callback, rounds=6):
+    def fake(fun, jac, x0, families, bounds, solver, maxiter, callback, rounds=6, limit_ends=False):
         seen.append(np.array(bounds))
         return SimpleNamespace(x=np.array(x0), message="", status=0, success=True)
 
