@@ -178,14 +178,20 @@ def joint1(px, py, rho, ye, srho):
     """
     R = np.sqrt(px * px + py * py)
     on_axis = R < 1e-15
-    Rs = np.where(on_axis, 1.0, R)
-    ca = np.where(on_axis, 1.0, px / Rs)
-    sa = np.where(on_axis, 0.0, py / Rs)
+    if on_axis.any():  # (else the where's below are skipped: the same values, fewer calls)
+        Rs = np.where(on_axis, 1.0, R)
+        ca = np.where(on_axis, 1.0, px / Rs)
+        sa = np.where(on_axis, 0.0, py / Rs)
+    else:
+        ca, sa = px / R, py / R
     G = np.sqrt(rho * rho + ye * ye)
     flat = G == 0.0
-    Gs = np.where(flat, 1.0, G)
-    cg = np.where(flat, srho, rho / Gs)
-    sg = np.where(flat, 0.0, ye / Gs)
+    if flat.any():
+        Gs = np.where(flat, 1.0, G)
+        cg = np.where(flat, srho, rho / Gs)
+        sg = np.where(flat, 0.0, ye / Gs)
+    else:
+        cg, sg = rho / G, ye / G
     c1 = ca * cg + sa * sg
     s1 = sa * cg - ca * sg
     return c1, s1, np.arctan2(s1, c1)
@@ -212,7 +218,8 @@ def virtual_forearm(g, r):
     d4abs = abs(g.d4)
     grow = g.L3 < lmin
     shrink = g.L3 > lmax
-    if (grow | shrink).any():
+    acts = bool((grow | shrink).any())
+    if acts:
         w = np.where(grow, np.sqrt(np.maximum(lmin * lmin - a3 * a3, 0.0)), d4abs)
         w = np.where(shrink, np.sqrt(np.maximum(lmax * lmax - a3 * a3, 0.0)), w)
         L = np.sqrt(a3 * a3 + w * w)
@@ -223,10 +230,11 @@ def virtual_forearm(g, r):
     inv2 = 1.0 / (2 * a2 * L)
     omc = np.clip((a2 + L - r) * (a2 + L + r) * inv2, 0.0, 2.0)
     opc = np.clip((r - a2 + L) * (r + a2 - L) * inv2, 0.0, 2.0)
-    outer = grow & (r >= aa2)  # stretched: cos(phi) = sign(a2)
-    inner = (grow & (r < aa2)) | shrink  # folded: cos(phi) = -sign(a2)
-    omc = np.where(outer if a2 > 0 else inner, 0.0, omc)
-    opc = np.where(inner if a2 > 0 else outer, 0.0, opc)
+    if acts:  # (nowhere: both masks are empty, omc and opc stay)
+        outer = grow & (r >= aa2)  # stretched: cos(phi) = sign(a2)
+        inner = (grow & (r < aa2)) | shrink  # folded: cos(phi) = -sign(a2)
+        omc = np.where(outer if a2 > 0 else inner, 0.0, omc)
+        opc = np.where(inner if a2 > 0 else outer, 0.0, opc)
     residual = np.maximum(np.abs(L - aa2) - r, 0.0) * (shrink & (w == 0.0))
     return grow, shrink, w, L, w - d4abs, 0.5 * (opc - omc), np.sqrt(omc * opc), residual
 
@@ -258,6 +266,8 @@ def unit(c, s):
     """
     nn = np.sqrt(c * c + s * s)
     ok = nn > 1e-300
+    if ok.all():  # (the same values without the where's)
+        return c / nn, s / nn
     nn = np.where(ok, nn, 1.0)
     return np.where(ok, c / nn, 1.0), np.where(ok, s / nn, 0.0)
 

@@ -34,6 +34,12 @@ __all__ = ["PhaseResult", "Recorder", "feasibility_phase", "criterion_phase", "M
 #: 0.125 (a move over 53 deg) joins before the re-solve (_Family.grow). (0.4 was as fast on the
 #: bundled jobs but lost hard job 7's per-pose feasible frame: benchmarks/hard_jobs.py)
 MOTION_SCREEN = 0.5
+#: SLSQP's status when it stopped on its iteration limit
+SLSQP_ITERATION_LIMIT = 9
+#: evaluations kept per problem for every phase's cache (:meth:`_Cache._shared`): this many poses
+#: in all (at least 4 evaluations; a phase often starts at a point an earlier one evaluated dozens
+#: of evaluations before: the paper job 42 of its 367 points, with 4 kept none)
+SHARED_POSES = 16_000
 
 
 @dataclass
@@ -54,6 +60,9 @@ class PhaseResult:
     converged: bool = False
     x: np.ndarray | None = None
     t: float | None = None
+    #: whether the objective narrowed the phase's bounds (:meth:`Objective.phase_bounds`); False:
+    #: the phase was the same problem as with the plain bounds
+    narrowed: bool = False
 
     def as_dict(self) -> dict:
         """The plain record of :attr:`Result.phases` (``eps`` only for feasibility phases)."""
@@ -119,12 +128,46 @@ class _Cache:
         #: a value-only evaluation keeps its state, so that the derivatives at that point (the
         #: accepted trial point) are added without solving again (Problem.derive: the same bits)
         self.complete = self.lazy and getattr(problem, "can_derive", lambda: False)()
+        self._rkey = None  # the shared memo's key of (smoothing, reference): made at the first use
+
+    def _shared(self, key):
+        """``(memo, key)``: the evaluations shared by every cache of this problem with the same
+        smoothing and reference (a phase starts where the one before ended, at the point whose
+        derivatives that phase asked for last; the per-pose phase's two solves start at one
+        point): the same bits as evaluating again (the values never depend on the derivatives)."""
+        if self._rkey is None:
+            ref = self.reference
+            self._rkey = (
+                self.smoothing,
+                self.complete,
+                None if ref is None else np.asarray(ref, dtype=float).tobytes(),
+            )
+        problem = self.problem
+        owner = (id(problem), id(problem.motion), id(problem.flange2box), problem.configuration)
+        memo = problem.__dict__.get("_value_memo")
+        if memo is None or memo[0] != owner:
+            memo = (owner, {})
+            problem.__dict__["_value_memo"] = memo
+        return memo[1], (key, self._rkey)
+
+    def _keep(self, memo, mkey, res):
+        memo.pop(mkey, None)
+        memo[mkey] = res  # the newest last
+        while len(memo) > max(4, SHARED_POSES // max(self.problem.n_poses, 1)):
+            memo.pop(next(iter(memo)))
 
     def get(self, x, derivatives=True):
         x = np.asarray(x, dtype=float)[: self.problem.n_vars]  # an epigraph variable t moves no pose
         key = x.tobytes()
         if key == self.key:
             return self.res
+        memo = mkey = None
+        if self.lazy and key != self.vkey:
+            memo, mkey = self._shared(key)
+            found = memo.get(mkey)
+            if found is not None:  # evaluated by an earlier phase's cache: a new point of this phase
+                self.counter["nfev"] += 1
+                self.vres, self.vkey = found, key
         if not derivatives and self.lazy:
             if key != self.vkey:
                 more = {"keep": True} if self.complete else {}
@@ -133,7 +176,11 @@ class _Cache:
                 )
                 self.vkey = key
                 self.counter["nfev"] += 1
+                self._keep(memo, mkey, self.vres)
             return self.vres
+        if key == self.vkey and getattr(self.vres, "dq", None) is not None:  # shared with its derivatives
+            self.res, self.key = self.vres, key
+            return self.res
         if self.complete and key == self.vkey:  # the values are there: only the derivatives
             self.res = self.problem.derive(x, self.vres)
             self.key = key
@@ -142,11 +189,17 @@ class _Cache:
         if key != self.vkey:
             self.counter["nfev"] += 1
         self.key = key
+        if memo is not None:
+            self._keep(memo, mkey, self.res)
         return self.res
 
 
-def _solve_screened(fun, jac, x0, families, bounds, solver, maxiter, callback, rounds=6):
-    """Minimise with screened constraint families; re-solve while screening missed rows."""
+def _solve_screened(fun, jac, x0, families, bounds, solver, maxiter, callback, rounds=6, limit_ends=False):
+    """Minimise with screened constraint families; re-solve while screening missed rows.
+
+    ``limit_ends``: a solve that stopped on its iteration limit (SLSQP's status 9) ends the
+    phase even if rows joined (the one-motion phase: from there SLSQP cycles through
+    incompatible linearised rows, and each re-solve only spent the cap again)."""
     for fam in families:
         fam.screen(x0)
     x = x0
@@ -158,6 +211,8 @@ def _solve_screened(fun, jac, x0, families, bounds, solver, maxiter, callback, r
         grown = [fam.grow(x) for fam in families]
         if not any(grown):
             break
+        if limit_ends and solver == "slsqp" and int(getattr(out, "status", -1)) == SLSQP_ITERATION_LIMIT:
+            break
     return out
 
 
@@ -167,11 +222,15 @@ def _minimize(fun, jac, x0, constraints, bounds, solver, maxiter, callback):
     # constraints defined once, for both solvers; empty ones are dropped
     if solver == "slsqp":  # SLSQP is dense: a sparse Jacobian (per-pose tool angles) as an array
         constraints = [(c_fun, _dense(c_jac)) for c_fun, c_jac in constraints]
-    cons = [NonlinearConstraint(c_fun, 0.0, np.inf, jac=c_jac) for c_fun, c_jac in constraints if np.size(c_fun(x0))]
+    constraints = [(c_fun, c_jac) for c_fun, c_jac in constraints if np.size(c_fun(x0))]
     b = Bounds(bounds[:, 0], bounds[:, 1])
     if solver == "slsqp":
+        # SLSQP's own constraint form: minimize turns a NonlinearConstraint into it anyway (its
+        # values minus the lower bound 0.0, the same bits), after evaluating it at x0 once more
+        cons = [{"type": "ineq", "fun": c_fun, "jac": c_jac} for c_fun, c_jac in constraints]
         opts = {"maxiter": maxiter, "ftol": 1e-7}
         return minimize(fun, x0, jac=jac, method="SLSQP", bounds=b, constraints=cons, options=opts, callback=callback)
+    cons = [NonlinearConstraint(c_fun, 0.0, np.inf, jac=c_jac) for c_fun, c_jac in constraints]
     opts = {"maxiter": maxiter * 3, "gtol": 1e-7, "xtol": 1e-9}
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -281,6 +340,10 @@ def criterion_phase(
     # rows (a tolerance, design keys), the optimum may lie farther from C0 than x
     bounds = objective.phase_bounds(problem, x, solver) if ball and not extra else problem.layout.bounds
     x_start = x
+    # whether the objective narrowed the bounds (nearest with SLSQP); if not, the phase is the same
+    # problem as with the plain bounds (PhaseResult.narrowed)
+    layout_b = problem.layout.bounds
+    narrowed = bool(np.any((bounds[:, 0] > layout_b[:, 0]) | (bounds[:, 1] < layout_b[:, 1])))
     if objective.epigraph:
         t0, t_bounds = objective.epigraph_start(problem, cache.get(np.concatenate([x, [0.0]])), margin)
         bounds = np.vstack([bounds, t_bounds])
@@ -290,10 +353,12 @@ def criterion_phase(
         xx = np.asarray(getattr(xk, "x", xk))
         rec(objective.name, fun(xx), families, xx)
 
-    out = _solve_screened(fun, jac, x_start, families, bounds, solver, maxiter, cb)
+    motion_rows = any(type(c).__name__ == "MotionContinuity" for c in cons)
+    out = _solve_screened(fun, jac, x_start, families, bounds, solver, maxiter, cb, limit_ends=motion_rows)
     x2 = np.asarray(out.x[:k], dtype=float)
     exact = exact_status(problem, x2)
     ph = _phase_record(objective.name, None, out, rec, nit0, nfev0, exact[0], x2)
+    ph.narrowed = narrowed
     if objective.epigraph:
         ph.t = float(out.x[k])
     return ph, exact
