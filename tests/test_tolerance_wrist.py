@@ -19,7 +19,7 @@ from cellplace.check import check
 from cellplace.job import load_job
 from cellplace.optimize import exact_status, optimize_job, problem_from_job
 from cellplace.optimize import tolerance as tl
-from cellplace.optimize.continuity import CHART_EPS, KAPPA, WRIST_SCALE, continuity_rows
+from cellplace.optimize.continuity import CHART_EPS, KAPPA, WRIST_Q6, WRIST_SCALE, continuity_rows
 from cellplace.units import DEG, MM
 from cellplace.virtual import solve_branch
 
@@ -207,15 +207,19 @@ def test_wrist_and_wide_rows_by_hand(wall, results):
     n, pairs = problem.n_poses, problem.motion
     a, b = pairs.close.T
     rng = np.random.default_rng(11)
-    A, B = rng.uniform(0, 0.02, n), rng.uniform(0, 0.5, n)
+    A, B, A6 = rng.uniform(0, 0.02, n), rng.uniform(0, 0.5, n), rng.uniform(0, 0.02, n)
     plain, Jp = continuity_rows(problem, res)
-    g, Jg = continuity_rows(problem, res, wrist_allow=(A, B))
+    g, Jg = continuity_rows(problem, res, wrist_allow=(A, B, A6))
     np.testing.assert_array_equal(Jp, Jg)  # held fixed: the plain Jacobian
-    u = tl._bend(problem.robot, res.q)
-    want = (np.einsum("ei,ei->e", u[a], u[b]) - KAPPA - (A[a] * B[b] + B[a] * A[b] + A[a] * A[b])) / WRIST_SCALE
-    np.testing.assert_allclose(g[-a.size :], want, atol=1e-12)
-    np.testing.assert_array_equal(g[: -a.size], plain[: -a.size])
-    zero = continuity_rows(problem, res, wrist_allow=(np.zeros(n), B))[0]
+    # the wrist rows: q4's bend vector's, then q6's (WRIST_Q6, tests/test_wrist_q6.py)
+    wrist = [(3, A)] + ([(5, A6)] if WRIST_Q6 else [])
+    lo = g.size - len(wrist) * a.size
+    for i, (j, Aj) in enumerate(wrist):
+        u = tl._bend(problem.robot, res.q, joint=j)
+        want = (np.einsum("ei,ei->e", u[a], u[b]) - KAPPA - (Aj[a] * B[b] + B[a] * Aj[b] + Aj[a] * Aj[b])) / WRIST_SCALE
+        np.testing.assert_allclose(g[lo + i * a.size : lo + (i + 1) * a.size], want, atol=1e-12)
+    np.testing.assert_array_equal(g[:lo], plain[:lo])
+    zero = continuity_rows(problem, res, wrist_allow=(np.zeros(n), B, np.zeros(n)))[0]
     np.testing.assert_array_equal(zero, plain)
 
     r = problem.robot

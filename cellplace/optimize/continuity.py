@@ -75,6 +75,7 @@ __all__ = [
     "TRANSFER_WRIST",
     "CHART_EPS",
     "KAPPA",
+    "WRIST_Q6",
     "WRIST_SCALE",
     "MotionPairs",
     "MotionContinuity",
@@ -100,6 +101,9 @@ FLIP_EPS = 0.005
 #: whether a cell's transfers get the transfer wrist rows (False: as before they existed, to
 #: compare the two in tests and measurements)
 TRANSFER_WRIST = True
+#: whether the close pairs' wrist rows bound q6's swing too (a second row per pair, of q6's bend
+#: vector; False: q4's only, as before, to compare the two in tests and measurements)
+WRIST_Q6 = True
 #: the wrist rows' floor of ``u_a . u_b`` (0: q4 turns by at most 90 deg across a close pair)
 KAPPA = ct.WRIST_FLOOR
 #: the wrist rows are divided by this (sin^2 of 10 deg), so that they are of order one near the floor
@@ -264,6 +268,45 @@ def _transfer_wrist(problem, q, dq, transfers):
     return g.ravel(), J.reshape(k, -1).T
 
 
+def _wrist_joints():
+    """The joints (0-based) whose swing the close pairs' wrist rows bound: q4, and q6 with
+    :data:`WRIST_Q6`."""
+    return np.array([3, 5]) if WRIST_Q6 else np.array([3])
+
+
+def _bend_vectors(theta, wj):
+    """The wrist rows' bend vectors ``sin theta5 (cos theta_j, sin theta_j)`` for the joints
+    ``wj`` at the DH angles ``theta`` ``(N, 6)``: ``(u (N, J, 2), s5, c5 (N, 1), cj, sj (N, J))``."""
+    s5, c5 = np.sin(theta[:, 4:5]), np.cos(theta[:, 4:5])
+    cj, sj = np.cos(theta[:, wj]), np.sin(theta[:, wj])
+    return np.stack([s5 * cj, s5 * sj], -1), s5, c5, cj, sj
+
+
+def _bend_derivatives(s5, c5, cj, sj, d5, dj):
+    """The derivatives ``(k, N, J, 2)`` of :func:`_bend_vectors` for the DH angle derivatives
+    ``d5`` ``(k, N)`` of theta5 and ``dj`` ``(k, N, J)`` of the joints'."""
+    d5 = d5[..., None]
+    return np.stack([c5 * cj * d5 - s5 * sj * dj, c5 * sj * d5 + s5 * cj * dj], -1)
+
+
+def _wrist_allowances(wrist_allow, wj, allow, M):
+    """Per wrist joint ``(A (N,), B (N,))``: the worst-case change of its bend vector and the
+    vectors' length ``B = |sin theta5|`` (see :func:`continuity_rows`). Without q6's own ``A6``
+    (a record that lacks it, e.g. a cell's base errors): the bound ``min(a5, 2) + B min(a6, 2)``
+    of ``|v' - v|`` for ``v = sin theta5 e(theta6)`` (``|sin theta5' - sin theta5| <= |d theta5|``,
+    ``|e(theta6') - e(theta6)| <= |d theta6|``) with ``a5``, ``a6`` the DH angles' worst-case
+    changes from the joint allowances ``allow`` (``M`` the theta map), or ``1 + B`` without them."""
+    A, B = wrist_allow[0], wrist_allow[1]
+    A6 = wrist_allow[2] if len(wrist_allow) > 2 else None
+    if A6 is None and 5 in wj:
+        if allow is None:
+            A6 = 1.0 + B
+        else:
+            a5, a6 = np.asarray(allow) @ np.abs(M[:, 4]), np.asarray(allow) @ np.abs(M[:, 5])
+            A6 = np.minimum(a5, 2.0) + B * np.minimum(a6, 2.0)
+    return [(A, B) if j == 3 else (A6, B) for j in wj]
+
+
 def continuity_rows(problem, res, derivatives=True, allow=None, rows=None, wrist_allow=None):
     """The rows ``g`` ``(M,)`` and their Jacobian ``(M, k)`` (see the module text).
 
@@ -271,9 +314,10 @@ def continuity_rows(problem, res, derivatives=True, allow=None, rows=None, wrist
     a frame error (:mod:`.tolerance`): the chart rows keep it from the stop (``H - allow``,
     as the tolerant limit rows), the travel rows from ``TRAVEL`` (``T - allow_a - allow_b``) and
     a cell's transfer rows from ``TRANSFER`` (``S - allow_a - allow_b``).
-    ``wrist_allow`` ``(A (N,), B (N,))`` (optional, :meth:`.tolerance.Allowances.wrist`): per
-    pose the worst-case change ``A`` of the bend vector ``u`` and its length ``B``, held fixed:
-    a wrist row keeps ``A_a B_b + B_a A_b + A_a A_b`` (the most ``u_a . u_b`` can lose) above
+    ``wrist_allow`` ``(A (N,), B (N,))`` or ``(A, B, A6)`` (optional, :meth:`.tolerance.Allowances.wrist`):
+    per pose the worst-case change ``A`` of the bend vector ``u`` and its length ``B`` (and ``A6``
+    of q6's bend vector ``v``; without it a bound from ``allow``, :func:`_wrist_allowances`), held
+    fixed: a wrist row keeps ``A_a B_b + B_a A_b + A_a A_b`` (the most ``u_a . u_b`` can lose) above
     ``KAPPA``; its Jacobian is the plain one.
 
     ``rows`` (indices into ``g``, with ``derivatives``): the Jacobian of those rows only,
@@ -323,27 +367,28 @@ def continuity_rows(problem, res, derivatives=True, allow=None, rows=None, wrist
                 (-w * diag.dq[a][:, joints]).ravel(),
             )
 
-    # wrist rows: close pairs
+    # wrist rows: close pairs, q4's bend vector then (WRIST_Q6) q6's
+    wj = _wrist_joints()
     theta = r.theta_from_q(q)
-    s4, c4, s5, c5 = np.sin(theta[:, 3]), np.cos(theta[:, 3]), np.sin(theta[:, 4]), np.cos(theta[:, 4])
-    u = np.stack([s5 * c4, s5 * s4], -1)  # (N, 2)
-    dot = np.einsum("ei,ei->e", u[a], u[b])
+    u, s5, c5, cj, sj = _bend_vectors(theta, wj)  # u (N, J, 2)
+    dot = np.einsum("eji,eji->je", u[a], u[b])  # (J, E): rows in (joint, pair) order
     if wrist_allow is not None:  # a frame error's worst case (tolerance), held fixed
-        A, B = wrist_allow
-        dot = dot - (A[a] * B[b] + B[a] * A[b] + A[a] * A[b])
-    gs.append((dot - KAPPA) / WRIST_SCALE)
+        for j, (A, B) in enumerate(_wrist_allowances(wrist_allow, wj, allow, _theta_map(r))):
+            dot[j] = dot[j] - (A[a] * B[b] + B[a] * A[b] + A[a] * A[b])
+    gs.append(((dot - KAPPA) / WRIST_SCALE).ravel())
     if derivatives:
-        dth = np.einsum("knj,ji->kni", dq, _theta_map(r))  # (k, N, 6)
-        d4, d5 = dth[:, :, 3], dth[:, :, 4]
-        du = np.stack([c5 * c4 * d5 - s5 * s4 * d4, c5 * s4 * d5 + s5 * c4 * d4], -1)  # (k, N, 2)
-        ddot = np.einsum("kei,ei->ke", du[:, a], u[b]) + np.einsum("ei,kei->ke", u[a], du[:, b])
-        Js.append((ddot / WRIST_SCALE).T)
-        if diag is not None:  # the bend vector of each pose of the pair moves with its own angle
-            e4, e5 = diag.dq @ _theta_map(r)[:, 3], diag.dq @ _theta_map(r)[:, 4]
-            da = np.stack([c5 * c4 * e5 - s5 * s4 * e4, c5 * s4 * e5 + s5 * c4 * e4], -1)  # (N, 2)
-            per_a = np.einsum("ei,ei->e", da[a], u[b]) / WRIST_SCALE
-            per_b = np.einsum("ei,ei->e", u[a], da[b]) / WRIST_SCALE
-            Js[-1] = problem.jacobian(Js[-1], a, per_a, b, per_b)
+        M = _theta_map(r)
+        dth = np.einsum("knj,ji->kni", dq, M)  # (k, N, 6)
+        du = _bend_derivatives(s5, c5, cj, sj, dth[:, :, 4], dth[:, :, wj])  # (k, N, J, 2)
+        ddot = np.einsum("keji,eji->kje", du[:, a], u[b]) + np.einsum("eji,keji->kje", u[a], du[:, b])
+        Js.append((ddot / WRIST_SCALE).reshape(dq.shape[0], -1).T)
+        if diag is not None:  # the bend vectors of each pose of the pair move with its own angle
+            e = diag.dq @ M  # (N, 6)
+            da = _bend_derivatives(s5, c5, cj, sj, e[None, :, 4], e[None][:, :, wj])[0]  # (N, J, 2)
+            per_a = (np.einsum("eji,eji->je", da[a], u[b]) / WRIST_SCALE).ravel()
+            per_b = (np.einsum("eji,eji->je", u[a], da[b]) / WRIST_SCALE).ravel()
+            na = np.tile(a, len(wj))
+            Js[-1] = problem.jacobian(Js[-1], na, per_a, np.tile(b, len(wj)), per_b)
 
     # transfer wrist rows: a cell's steps from one station to the next (no flip: the swing of
     # q4 and q6 small or the wrist bent at both ends); a cell has no per-pose tool angles
@@ -392,7 +437,8 @@ def _rows_jacobian(problem, res, rows, chart, allow=None):
     nj = len(joints)
     a, b = pairs.close[:, 0], pairs.close[:, 1]
     J = np.zeros((rows.size, k))
-    n_chart, n_travel, n_wrist = n * nj, a.size * nj, a.size
+    wj = _wrist_joints()
+    n_chart, n_travel, n_wrist = n * nj, a.size * nj, a.size * wj.size
     lo = 0
 
     def block(size):
@@ -418,19 +464,18 @@ def _rows_jacobian(problem, res, rows, chart, allow=None):
         dd = dq[:, b[ei], ja] - dq[:, a[ei], ja]
         T = TRAVEL if allow is None else np.maximum(TRAVEL - allow[a[ei], ja] - allow[b[ei], ja], 1e-6)
         J[sel] = (-(delta / T)[None] * dd).T
-    # wrist rows (close pair)
-    sel, ei = block(n_wrist)
-    if ei.size:
+    # wrist rows (joint, close pair)
+    sel, loc = block(n_wrist)
+    if loc.size:
+        jw, ei = np.divmod(loc, a.size)
         ea, eb = a[ei], b[ei]
         poses, inv = np.unique(np.concatenate([ea, eb]), return_inverse=True)
         theta = r.theta_from_q(q)[poses]  # as in continuity_rows (an affine map of all poses)
-        s4, c4, s5, c5 = np.sin(theta[:, 3]), np.cos(theta[:, 3]), np.sin(theta[:, 4]), np.cos(theta[:, 4])
-        u = np.stack([s5 * c4, s5 * s4], -1)
+        u, s5, c5, cj, sj = _bend_vectors(theta, wj)
         dth = np.einsum("knj,ji->kni", dq[:, poses], _theta_map(r))
-        d4, d5 = dth[:, :, 3], dth[:, :, 4]
-        du = np.stack([c5 * c4 * d5 - s5 * s4 * d4, c5 * s4 * d5 + s5 * c4 * d4], -1)
+        du = _bend_derivatives(s5, c5, cj, sj, dth[:, :, 4], dth[:, :, wj])  # (k, P, J, 2)
         ia, ib = inv[: ea.size], inv[ea.size :]
-        ddot = np.einsum("kei,ei->ke", du[:, ia], u[ib]) + np.einsum("ei,kei->ke", u[ia], du[:, ib])
+        ddot = np.einsum("kei,ei->ke", du[:, ia, jw], u[ib, jw]) + np.einsum("ei,kei->ke", u[ia, jw], du[:, ib, jw])
         J[sel] = (ddot / WRIST_SCALE).T
     # transfer wrist rows (a cell's step, q4/q6, end): the block's own products, then its rows
     if transfers.size and TRANSFER_WRIST:

@@ -478,7 +478,10 @@ class Allowances:
     wrist's bend vector ``u = sin theta5 (cos theta4, sin theta4)`` (the wrist rows of
     :mod:`cellplace.optimize.continuity`): ``bend (N,)`` its length ``|u|`` at the point,
     ``u (N,)`` and ``u2 (N,)`` the two parts of the worst-case ``|u' - u|`` (Euclidean;
-    None: not computed, e.g. a hand-made record, then the wrist rows get no allowance).
+    None: not computed, e.g. a hand-made record, then the wrist rows get no allowance);
+    ``v (N,)`` and ``v2 (N,)`` the same for q6's bend vector ``sin theta5 (cos theta6, sin theta6)``
+    (the q6 wrist rows, :data:`~cellplace.optimize.continuity.WRIST_Q6`; None: not computed,
+    then those rows take a bound from the joint allowances, :func:`~cellplace.optimize.continuity.continuity_rows`).
     All per pose, so that a cell stacks its stations' records."""
 
     q: np.ndarray
@@ -492,6 +495,8 @@ class Allowances:
     bend: np.ndarray | None = None
     u: np.ndarray | None = None
     u2: np.ndarray | None = None
+    v: np.ndarray | None = None
+    v2: np.ndarray | None = None
 
     def total(self, factor=1.0):
         """``(q, r, gap, sin5)``: first order plus ``factor`` times the second-order part."""
@@ -511,9 +516,24 @@ class Allowances:
             return None
         return self.u + factor * self.u2, self.bend
 
+    def wrist6(self, factor=1.0):
+        """``A6`` per pose: the worst-case change of q6's bend vector (its length is ``B`` of
+        :meth:`wrist`), first order plus ``factor`` times the second-order part; None without it."""
+        if self.v is None or self.v2 is None:
+            return None
+        return self.v + factor * self.v2
+
+    def wrist_rows(self, factor=1.0):
+        """The ``wrist_allow`` of :func:`~cellplace.optimize.continuity.continuity_rows`:
+        ``(A, B, A6)``, or ``(A, B)`` without q6's allowance, or None."""
+        w = self.wrist(factor)
+        a6 = self.wrist6(factor)
+        return w if w is None or a6 is None else (*w, a6)
+
     def scaled(self, s):
         """For the error ``s Delta``: first order times s, second order times s^2."""
         has_u = self.u is not None
+        has_v = self.v is not None and self.v2 is not None
         return Allowances(
             self.q * s,
             self.r * s,
@@ -526,21 +546,25 @@ class Allowances:
             self.bend,
             self.u * s if has_u else None,
             self.u2 * s * s if has_u else None,
+            self.v * s if has_v else None,
+            self.v2 * s * s if has_v else None,
         )
 
 
-def _bend(robot, q, dq=None):
+def _bend(robot, q, dq=None, joint=3):
     """The wrist's bend vector ``u (..., 2)`` at joints ``q (..., 6)`` and, with ``dq (k, N, 6)``,
-    its derivatives ``(k, N, 2)`` (as the wrist rows of :func:`~cellplace.optimize.continuity.continuity_rows`)."""
+    its derivatives ``(k, N, 2)`` (as the wrist rows of :func:`~cellplace.optimize.continuity.continuity_rows`);
+    ``joint`` 5: q6's bend vector ``sin theta5 (cos theta6, sin theta6)`` instead of q4's."""
     from .continuity import _theta_map
 
     theta = robot.theta_from_q(q)
-    s4, c4, s5, c5 = np.sin(theta[..., 3]), np.cos(theta[..., 3]), np.sin(theta[..., 4]), np.cos(theta[..., 4])
+    s4, c4 = np.sin(theta[..., joint]), np.cos(theta[..., joint])
+    s5, c5 = np.sin(theta[..., 4]), np.cos(theta[..., 4])
     u = np.stack([s5 * c4, s5 * s4], -1)
     if dq is None:
         return u
     dth = np.einsum("knj,ji->kni", dq, _theta_map(robot))
-    d4, d5 = dth[..., 3], dth[..., 4]
+    d4, d5 = dth[..., joint], dth[..., 4]
     return u, np.stack([c5 * c4 * d5 - s5 * s4 * d4, c5 * s4 * d5 + s5 * c4 * d4], -1)
 
 
@@ -563,9 +587,13 @@ def allowances(problem, x, delta, reference=None, second=None) -> Allowances:
     u, du = _bend(problem.robot, s.q, s.dq)  # (N, 2), (6, N, 2)
     bend = np.hypot(u[:, 0], u[:, 1])
     au = np.einsum("i,in->n", delta, np.hypot(du[..., 0], du[..., 1]))  # |sum_i du_i d_i| <= sum_i |du_i| Delta_i
+    v, dv = _bend(problem.robot, s.q, s.dq, joint=5)  # q6's bend vector (the q6 wrist rows), as u
+    av = np.einsum("i,in->n", delta, np.hypot(dv[..., 0], dv[..., 1]))
     if second is not None:
         u2 = second.u2 if second.u2 is not None else np.zeros_like(au)
-        return Allowances(aq, ar, ag, aw, second.q2, second.r2, second.gap2, second.sin52, bend, au, u2)
+        v2 = second.v2 if second.v2 is not None else None  # (an old record without it: none)
+        av_ = av if v2 is not None else None
+        return Allowances(aq, ar, ag, aw, second.q2, second.r2, second.gap2, second.sin52, bend, au, u2, av_, v2)
     # second order: the remainder of the linearisation at the corners (one batched solve)
     D = unit_samples(0)[:] * delta
     C = perturbed_frames(problem, x, D)
@@ -580,6 +608,7 @@ def allowances(problem, x, delta, reference=None, second=None) -> Allowances:
     eg = res.axis1_gap.reshape(D.shape[0], n) - (s.gap[None] + D @ s.dgap)
     ew = res.sin_q5.reshape(D.shape[0], n) - (s.sin5[None] + D @ s.dsin5)
     eu = _bend(problem.robot, q) - (u[None] + np.einsum("ci,ink->cnk", D, du))  # (64, N, 2)
+    ev = _bend(problem.robot, q, joint=5) - (v[None] + np.einsum("ci,ink->cnk", D, dv))
     out = res.status.reshape(D.shape[0], n) == kin.OUT_OF_REACH
     # a corner out of reach has no real joints: its remainder is the largest seen elsewhere
     mask = ~out
@@ -588,7 +617,8 @@ def allowances(problem, x, delta, reference=None, second=None) -> Allowances:
     g2 = 2 * np.max(np.abs(eg), axis=0)
     w2 = 2 * np.max(np.where(mask, np.abs(ew), 0.0), axis=0)
     u2 = 2 * np.max(np.where(mask, np.hypot(eu[..., 0], eu[..., 1]), 0.0), axis=0)
-    return Allowances(aq, ar, ag, aw, q2, r2, g2, w2, bend, au, u2)
+    v2 = 2 * np.max(np.where(mask, np.hypot(ev[..., 0], ev[..., 1]), 0.0), axis=0)
+    return Allowances(aq, ar, ag, aw, q2, r2, g2, w2, bend, au, u2, av, v2)
 
 
 # --------------------------------------------------------------------------------------
@@ -775,7 +805,7 @@ class TolerantMargins:
         if self.covers_motion and getattr(problem, "motion", None) is not None:
             from .continuity import continuity_rows
 
-            wrist = self.allow.wrist(self.factor) if WRIST_ALLOWANCES else None
+            wrist = self.allow.wrist_rows(self.factor) if WRIST_ALLOWANCES else None
             gm, motion_J = continuity_rows(problem, res, allow=aq, wrist_allow=wrist)
             gs.append(gm)
             Ts.append(np.zeros(gm.size))

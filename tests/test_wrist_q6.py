@@ -1,0 +1,273 @@
+"""The close pairs' wrist rows bound q6's swing too (cellplace/optimize/continuity.py
+``WRIST_Q6``; issue 9 section 3).
+
+The exact check (cellplace/continuity.py) calls a wrist flip q4 OR q6 swinging more than 90 deg
+between close poses while the wrist is within 10 deg of straight. Near the straight wrist q4
+and q6 swing by nearly opposite amounts (their sum is the tool's roll about its axis, which
+changes a little from position to position), so a row that bounds q4's swing alone
+(``u_a . u_b >= 0``, ``u = sin theta5 (cos theta4, sin theta4)``) lets q6 swing a little more
+than 90 deg where it is active. The job below (a row of six positions in front of a
+KR 6 R700 sixx, q4 and q6 of more than a turn: no travel rows for them) ends that way with the
+old rows; with q6's own row ``v_a . v_b >= 0`` (``v = sin theta5 (cos theta6, sin theta6)``) its
+optimum is one motion, which ``cellplace.check.check`` confirms. No timing.
+"""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from cellplace import continuity as ct
+from cellplace.check import check
+from cellplace.job import load_job
+from cellplace.optimize import continuity as oc
+from cellplace.optimize import exact_status, optimize_job, problem_from_job
+from cellplace.optimize import tolerance as tl
+from cellplace.optimize.continuity import KAPPA, WRIST_SCALE, continuity_rows
+from cellplace.units import DEG, MM
+from cellplace.virtual import solve_branch
+
+#: tests/test_tolerance_wrist.py's wall row, the other wrist configuration and the box 6 mm
+#: higher: the wrist is straight beside the row between positions 2 and 3, where at C0 q4 and
+#: q6 swing by about 168 deg (a flip); the nearest frame where q4 swings by 90 deg has q6
+#: swinging by 92.2 deg
+Q6_WALL = """\
+name: wrist-q6-wall
+robot: kuka-kr6-r700-sixx
+tool:
+  xyz: [0, 0, 100]
+  abc: [0, 0, 0]
+box:
+  layout: grid
+  counts: [1, 6]
+  spacing: [30, 30]
+tcp2slot:
+  abc: [0, 0, 0]
+configuration: front-up-noflip
+frame:
+  xyz: [619.6, -75.0, 351.8]
+  abc: [180, 50, 180]
+optimize:
+  variables: [x, y, z]
+  search: {starts: 0}
+"""
+
+TOLERANCE = """\
+  tolerance:
+    xyz: [1, 1, 1]
+    abc: [0.1, 0.1, 0.1]
+"""
+
+
+def with_q6(flag, fn):
+    saved = oc.WRIST_Q6
+    try:
+        oc.WRIST_Q6 = flag
+        return fn()
+    finally:
+        oc.WRIST_Q6 = saved
+
+
+@pytest.fixture(scope="module")
+def wall(tmp_path_factory):
+    path = tmp_path_factory.mktemp("wristq6") / "wall.yaml"
+    path.write_text(Q6_WALL, encoding="utf-8")
+    return load_job(path)
+
+
+@pytest.fixture(scope="module")
+def results(wall):
+    return {flag: with_q6(flag, lambda: optimize_job(wall)) for flag in (False, True)}
+
+
+def close_swings(problem, q):
+    a, b = problem.motion.close.T
+    d = np.abs(np.remainder(q[b] - q[a] + np.pi, 2 * np.pi) - np.pi)
+    return d[:, 3], d[:, 5]
+
+
+def test_c0_flips_and_q4_q6_are_more_than_a_turn(wall):
+    problem = problem_from_job(wall)
+    r = problem.robot
+    assert np.all((r.upper - r.lower)[[3, 5]] > 2 * np.pi)  # no chart/travel rows for q4, q6
+    v = check(wall)
+    assert v.all_feasible and [e.kind for e in v.motion.events] == ["flip"]
+
+
+def test_with_q4_rows_only_the_optimum_flips_q6(wall, results):
+    """The old rows: the optimum keeps q4's swing at 90 deg (its row active) and q6 swings past
+    the check's 90 deg next to the straight wrist -- a flip of q6 alone; nothing is found."""
+    r = results[False]
+    problem = problem_from_job(wall)
+    assert not r.feasible
+    v = check(wall, box2world=r.frame)
+    assert v.all_feasible  # every pose is feasible: only the motion fails
+    assert [(e.kind, e.joints) for e in v.motion.events] == [("flip", (5,))]
+    q = exact_status(problem, r.x)[3]
+    s4, s6 = close_swings(problem, q)
+    i = int(np.argmax(s6))
+    assert s4[i] <= ct.FLIP_SWING + 1e-6 and s4[i] > ct.FLIP_SWING - 0.01 * DEG  # q4 at its bound
+    assert s6[i] > ct.FLIP_SWING + 1 * DEG  # q6 past the check's threshold (92.2 deg)
+    assert np.abs(np.sin(q[problem.motion.close[i], 4])).min() < np.sin(ct.FLIP_Q5)
+
+
+def test_with_q6_rows_the_optimum_is_one_motion(wall, results):
+    """The new rows: the optimum is one motion by the independent check, q6's row active there
+    (its swing at the check's 90 deg), q4's below; a little farther than the old rows' frame."""
+    r = results[True]
+    problem = problem_from_job(wall)
+    assert r.feasible and r.success
+    v = check(wall, box2world=r.frame)
+    assert v.all_feasible and v.continuous and v.ok
+    q = exact_status(problem, r.x)[3]
+    s4, s6 = close_swings(problem, q)
+    assert s6.max() <= ct.FLIP_SWING + 1e-6 and s6.max() > ct.FLIP_SWING - 0.01 * DEG  # active
+    assert s4.max() < ct.FLIP_SWING - 1 * DEG
+    # the frame exists: so the old rows' "not found" was the rows', not the job's
+    assert results[False].distance < r.distance < results[False].distance + 2 * MM
+
+
+def test_the_q6_rows_by_hand(wall, results):
+    """``(s5_a s5_b cos(theta6_b - theta6_a) - KAPPA) / WRIST_SCALE`` per close pair, after q4's
+    rows (the same as before); without WRIST_Q6 the rows are q4's only."""
+    problem = problem_from_job(wall)
+    res = problem.evaluate(results[False].x)[0]
+    a, b = problem.motion.close.T
+    g = continuity_rows(problem, res, derivatives=False)[0]
+    g_old = with_q6(False, lambda: continuity_rows(problem, res, derivatives=False)[0])
+    assert g.size == g_old.size + a.size
+    np.testing.assert_array_equal(g[: g_old.size], g_old)
+    th = problem.robot.theta_from_q(res.q)
+    want = np.sin(th[a, 4]) * np.sin(th[b, 4]) * np.cos(th[b, 5] - th[a, 5])
+    np.testing.assert_allclose(g[g_old.size :], (want - KAPPA) / WRIST_SCALE, atol=1e-12)
+    # the old optimum violates the q6 row at the pair next to the straight wrist (q6: 92.2 deg)
+    assert g[g_old.size :].min() < -1e-3
+
+
+@pytest.mark.parametrize("which", [False, True])
+def test_rows_jacobian_matches_central_differences(wall, results, which):
+    """The full Jacobian (every block, the q6 rows included) near the straight wrist, where the
+    joints themselves change fast, and with a tolerance's allowances (held fixed)."""
+    problem = problem_from_job(wall)
+    x = results[which].x + np.array([0.2, -0.1, 0.3]) * MM
+    res = problem.evaluate(x)[0]
+    n = problem.n_poses
+    rng = np.random.default_rng(5)
+    allow = (rng.uniform(0, 0.02, n), np.abs(np.sin(problem.robot.theta_from_q(res.q)[:, 4])), rng.uniform(0, 0.02, n))
+    for wa in (None, allow):
+        g, J = continuity_rows(problem, res, wrist_allow=wa)
+        h = 1e-7
+        fd = np.empty_like(J)
+        for i in range(x.size):
+            e = np.zeros(x.size)
+            e[i] = h
+            gp = continuity_rows(
+                problem, problem.evaluate(x + e, derivatives=False, reference=res.q)[0], False, wrist_allow=wa
+            )[0]
+            gm = continuity_rows(
+                problem, problem.evaluate(x - e, derivatives=False, reference=res.q)[0], False, wrist_allow=wa
+            )[0]
+            fd[:, i] = (gp - gm) / (2 * h)
+        q6 = slice(g.size - problem.motion.close.shape[0], g.size)
+        assert np.abs(fd[q6]).max() > 1.0  # the q6 rows move with the frame
+        np.testing.assert_allclose(J, fd, rtol=1e-4, atol=1e-5 * np.abs(fd).max())
+        # the screened rows' Jacobian: the same bits as the full one's rows
+        for rows in (np.arange(g.size), rng.permutation(g.size)[:7], np.arange(q6.start, q6.stop)):
+            g2, J2 = continuity_rows(problem, res, rows=rows, wrist_allow=wa)
+            assert np.array_equal(g, g2) and np.array_equal(J[rows], J2)
+
+
+def test_q6_bend_allowance_bounds_the_exact_change_inside_the_box(wall, results):
+    """``A6`` (:meth:`Allowances.wrist6`) bounds ``|v' - v|`` per pose at every corner and at 200
+    seeded samples of a box of frame errors (exact transform), next to the straight wrist; so
+    ``A6_a B_b + B_a A6_b + A6_a A6_b`` bounds the change of ``v_a . v_b``."""
+    problem = problem_from_job(wall)
+    x = results[True].x
+    delta = np.array([1 * MM] * 3 + [0.1 * DEG] * 3)
+    q = exact_status(problem, x)[3]
+    allow = tl.allowances(problem, x, delta, q)
+    A6, (_, B) = allow.wrist6(), allow.wrist()
+    assert A6 is not None and np.array_equal(allow.wrist_rows()[2], A6)
+    v = tl._bend(problem.robot, q, joint=5)
+    np.testing.assert_allclose(B, np.linalg.norm(v, axis=-1), rtol=1e-12)
+    D = np.vstack([tl.unit_samples(0), tl.unit_samples(200, seed=7)]) * delta
+    F = (problem.world2base @ tl.perturbed_frames(problem, x, D))[:, None] @ problem.flange2box[None]
+    res = solve_branch(problem.robot, F.reshape(-1, 4, 4), problem.configuration)
+    vp = tl._bend(problem.robot, res.q.reshape(D.shape[0], -1, 6), joint=5)
+    change = np.linalg.norm(vp - v, axis=-1)
+    assert np.all(change <= A6 + 1e-12)
+    assert change.max() > 0.2 * A6.max()  # not a vacuous bound
+    a, b = problem.motion.close.T
+    dd = np.einsum("mei,mei->me", vp[:, a], vp[:, b]) - np.einsum("ei,ei->e", v[a], v[b])
+    assert np.all(np.abs(dd) <= A6[a] * B[b] + B[a] * A6[b] + A6[a] * A6[b] + 1e-12)
+
+
+def test_q6_bend_vector_derivatives_match_central_differences(wall, results):
+    problem = problem_from_job(wall)
+    x = results[True].x
+    s = tl.sensitivity(problem, x)
+    _, dv = tl._bend(problem.robot, s.q, s.dq, joint=5)
+    h = 1e-6
+    n = problem.n_poses
+    for i in range(6):
+        D = np.zeros((2, 6))
+        D[0, i], D[1, i] = h, -h
+        F = (problem.world2base @ tl.perturbed_frames(problem, x, D))[:, None] @ problem.flange2box[None]
+        res = solve_branch(problem.robot, F.reshape(-1, 4, 4), problem.configuration, reference=np.vstack([s.q, s.q]))
+        vp = tl._bend(problem.robot, res.q.reshape(2, n, 6), joint=5)
+        np.testing.assert_allclose(dv[i], (vp[0] - vp[1]) / (2 * h), rtol=1e-5, atol=1e-7)
+
+
+def test_fallback_allowance_without_a6_bounds_the_change(wall, results):
+    """A record without q6's allowance (a cell's base errors): the q6 rows take
+    ``min(a5, 2) + B min(a6, 2)`` from the joint allowances, which bounds ``|v' - v|`` too
+    (corners and seeded samples, exact transform)."""
+    problem = problem_from_job(wall)
+    x = results[True].x
+    delta = np.array([1 * MM] * 3 + [0.1 * DEG] * 3)
+    q = exact_status(problem, x)[3]
+    allow = tl.allowances(problem, x, delta, q)
+    aq = allow.total()[0]
+    A, B = allow.wrist()
+    M = oc._theta_map(problem.robot)
+    (_, _), (A6f, _) = oc._wrist_allowances((A, B), np.array([3, 5]), aq, M)
+    v = tl._bend(problem.robot, q, joint=5)
+    D = np.vstack([tl.unit_samples(0), tl.unit_samples(100, seed=3)]) * delta
+    F = (problem.world2base @ tl.perturbed_frames(problem, x, D))[:, None] @ problem.flange2box[None]
+    res = solve_branch(problem.robot, F.reshape(-1, 4, 4), problem.configuration)
+    vp = tl._bend(problem.robot, res.q.reshape(D.shape[0], -1, 6), joint=5)
+    assert np.all(np.linalg.norm(vp - v, axis=-1) <= A6f + 1e-12)
+    # with no joint allowances at all: the trivial bound 1 + B
+    (_, _), (A6t, _) = oc._wrist_allowances((A, B), np.array([3, 5]), None, M)
+    np.testing.assert_array_equal(A6t, 1.0 + B)
+    # q4's rows only: no q6 allowance asked for
+    assert len(oc._wrist_allowances((A, B), np.array([3]), aq, M)) == 1
+
+
+def test_allowances_records_keep_q6_fields_through_scaling():
+    dummy = tl.Allowances(*([np.zeros((1, 6))] + [np.zeros(1)] * 3) * 2)
+    assert dummy.wrist6() is None and dummy.wrist_rows() is None
+    full = dataclasses.replace(
+        dummy, bend=np.ones(1), u=np.full(1, 0.1), u2=np.full(1, 0.01), v=np.full(1, 0.3), v2=np.full(1, 0.02)
+    )
+    assert full.wrist6(2.0)[0] == pytest.approx(0.34)
+    A, B, A6 = full.scaled(2.0).wrist_rows()
+    assert A[0] == pytest.approx(0.2 + 0.04) and B[0] == 1.0 and A6[0] == pytest.approx(0.6 + 0.08)
+    no_v = dataclasses.replace(full, v=None, v2=None)
+    assert len(no_v.wrist_rows()) == 2 and no_v.scaled(2.0).wrist6() is None
+
+
+def test_the_tolerant_optimum_holds_with_the_q6_rows(tmp_path):
+    """With a requested tolerance the job's optimum holds at every corner and sample of the box
+    (the q6 rows with their allowance ``A6``), by the exact checks and ``check`` at the corners."""
+    path = tmp_path / "tol.yaml"
+    path.write_text(Q6_WALL + TOLERANCE, encoding="utf-8")
+    job = load_job(path)
+    r = optimize_job(job, report_tolerance=False)
+    problem = problem_from_job(job)
+    assert r.feasible and r.tolerant is True
+    chk = tl.check_tolerance(problem, r.x, problem.tolerance)
+    assert chk.held and chk.n_frames > 64
+    for C in tl.perturbed_frames(problem, r.x, tl.unit_samples(0) * problem.tolerance):
+        v = check(job, box2world=C)
+        assert v.all_feasible and v.continuous
