@@ -26,6 +26,11 @@ pose set is continuous (all rad, >= 0 is feasible):
   positive floor (it was sin^2 2 deg) also forbids a wrist that merely passes near the
   straight position without turning -- the check accepts that, and the nearest continuous
   frame of a top-down job often has one (the M-20iA pallet behind the robot: q5 = 0.03 deg).
+  With :data:`WRIST_Q6` (on) a second row per pair does the same for q6 with its bend vector
+  ``v = sin theta5 (cos theta6, sin theta6)`` (axis 4 seen along axis 6, as smooth): the check's
+  flip is q4 *or* q6 swinging more than 90 deg, and near the straight wrist the two swing by
+  nearly opposite amounts (their sum is the tool's roll), so where q4's row is active q6 may
+  swing past 90 deg (tests/test_wrist_q6.py). Rows in (joint, pair) order: q4's, then q6's.
 
 * **transfer** -- a cell (:mod:`cellplace.optimize.cell`, ``MotionPairs.transfers``): every
   step of the visiting order from one station to the next, every joint whose range is under
