@@ -11,8 +11,8 @@
 # going from the conveyor to the fixture the arm swings over (joint 3 turns 224 deg, the short
 # way through its stop) and the fixture and the tray straddle the radius where the wrist is
 # straight (it flips between neighbours). The global stage, whose score has the motion term,
-# finds a one-motion layout 258.6 mm from the start instead (largest move from one station to
-# the next 179.4 deg, joint 3, conveyor -> fixture).
+# finds a one-motion layout 260.3 mm from the start instead (largest move from one station to
+# the next 180.0 deg, joint 4, conveyor -> fixture).
 name: cell-auto-keepout
 description: KR 6 R700 sixx on a pedestal; conveyor behind (configuration auto), fixture and tray in front; keep-out, table, floor, station gap
 robot: kuka-kr6-r700-sixx
