@@ -68,6 +68,12 @@ def with_q6(flag, fn):
         oc.WRIST_Q6 = saved
 
 
+@pytest.fixture(autouse=True)
+def q6_rows_on(monkeypatch):
+    """The q6 rows on (``WRIST_Q6`` is off by default: docs/search-and-continuity.md)."""
+    monkeypatch.setattr(oc, "WRIST_Q6", True)
+
+
 @pytest.fixture(scope="module")
 def wall(tmp_path_factory):
     path = tmp_path_factory.mktemp("wristq6") / "wall.yaml"
