@@ -61,6 +61,7 @@ __all__ = [
     "global_starts",
     "limit_violation",
     "map_starts",
+    "open_steps",
     "polish",
     "score_candidates",
     "select_starts",
@@ -139,8 +140,10 @@ def score_candidates(robot, configuration, flange2box, world2base, P, margins, b
     ``close`` ``(E, 2)`` (the motion's close pose pairs, :func:`cellplace.continuity.close_pairs`;
     ``flange2box`` then all the job's poses in the visiting order): the score adds
     :func:`cellplace.continuity.motion_penalty` of the exact joints (chart, travel and
-    wrist-flip terms), so that 0 also means one motion. A candidate's poses are then solved
-    in one block (however many: ~1 kB per pose).
+    wrist-flip terms of the close pairs) and :func:`cellplace.continuity.step_flip_penalty` of
+    the other steps of the visiting order (:func:`open_steps`: a change of row, where the check
+    still counts a wrist flip), so that 0 also means one motion. A candidate's poses are then
+    solved in one block (however many: ~1 kB per pose).
     """
     P = np.asarray(P, dtype=float).reshape(-1, 6)
     S = np.asarray(flange2box, dtype=float).reshape(-1, 4, 4)
@@ -154,6 +157,7 @@ def score_candidates(robot, configuration, flange2box, world2base, P, margins, b
     pose_chunk = min(n, max(1, int(block_poses)))  # poses per block when one candidate is too many
     if close is not None:
         pose_chunk = n  # the motion term needs every pose of a candidate at once
+        steps = open_steps(close, n)
     for i in range(0, m, per_block):
         C = w2b @ box_frames(P[i : i + per_block])  # (b, 4, 4) box2base
         for j in range(0, n, pose_chunk):
@@ -165,10 +169,24 @@ def score_candidates(robot, configuration, flange2box, world2base, P, margins, b
             out[i : i + per_block] += np.sum(per_pose.reshape(C.shape[0], Sj.shape[0]), axis=1)
             if close is not None:
                 q = res.q.reshape(C.shape[0], n, 6)
-                out[i : i + per_block] += ct.motion_penalty(
-                    q, robot.theta_from_q(q), robot.lower, robot.upper, margins, close
-                )
+                theta = robot.theta_from_q(q)
+                out[i : i + per_block] += ct.motion_penalty(q, theta, robot.lower, robot.upper, margins, close)
+                out[i : i + per_block] += ct.step_flip_penalty(q, theta, steps)  # the check's flips off the close pairs
     return out
+
+
+def open_steps(close, n):
+    """The steps ``(i, i + 1)`` ``(E, 2)`` of a visiting order of ``n`` poses that are not among
+    the ``close`` pairs ``(C, 2)`` (either orientation): a change of row, say. The exact check
+    (:func:`cellplace.continuity.continuity`) still counts a wrist flip there (and a move through
+    a stop, which the chart term sees), so the score adds
+    :func:`cellplace.continuity.step_flip_penalty` of these steps."""
+    n = int(n)
+    seq = np.stack([np.arange(n - 1), np.arange(1, n)], -1) if n > 1 else np.zeros((0, 2), int)
+    cs = np.sort(np.asarray(close, dtype=int).reshape(-1, 2), axis=1)
+    near = np.zeros(max(n - 1, 0), dtype=bool)
+    near[cs[cs[:, 1] - cs[:, 0] == 1, 0]] = True
+    return seq[~near]
 
 
 def spread_subset(points, count):
