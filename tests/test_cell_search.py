@@ -299,19 +299,15 @@ def test_score_of_one_station_equals_the_single_job_scorer():
     )
     # one motion (the default): the job's scorer with the station's close pairs
     assert problem.motion is not None and problem.motion.order is None
+    # the job's scorer includes the check's wrist flips on the steps that are not close pairs
+    # (the row changes; search.open_steps), as the cell's does
     ref = gs.score_candidates(*args, close=problem.motion.close)
-    # plus the check's wrist flips on the steps that are not close pairs (the row changes),
-    # which the job's scorer leaves out
-    from cellplace import continuity as ct
-
-    res = problem._exact_many(X)[1][0][0]
-    q = res.q.reshape(len(X), -1, 6)
-    n = q.shape[1]
+    n = problem.n_poses
     seq = np.stack([np.arange(n - 1), np.arange(1, n)], -1)
     close = {tuple(p) for p in problem.motion.close.tolist()}
     steps = np.array([p for p in seq.tolist() if tuple(p) not in close])
     assert len(steps) == 3  # a 4 x 5 grid: the three row changes
-    ref = ref + ct.step_flip_penalty(q, problem.robot.theta_from_q(q), steps)
+    np.testing.assert_array_equal(gs.open_steps(problem.motion.close, n), steps)
     got = score_cells(problem, X)
     assert np.allclose(got, ref, rtol=1e-10, atol=1e-15)
     assert (ref > 0).any() and (ref == 0).any()  # the samples see both kinds
