@@ -76,11 +76,8 @@ FLIP_SWING = 90 * DEG
 #: ... with the wrist within this angle (rad) of straight is a wrist flip
 FLIP_Q5 = 10 * DEG
 #: largest joint move (rad) the optimiser (its travel rows) and the global stage's score allow
-#: between close poses: 75 deg, 15 deg under the check's WRAP_TRAVEL. It was two thirds of it
-#: (60 deg), which ruled out the one-motion frames nearest C0 of several trust jobs (a wrist near
-#: straight turns q4 and q6 by 60-85 deg between neighbours there; the check accepts that);
-#: 85 deg made other local runs end farther (benchmarks/trust_misses.txt)
-SMOOTH_TRAVEL = 75 * DEG
+#: between close poses: two thirds of the check's WRAP_TRAVEL
+SMOOTH_TRAVEL = WRAP_TRAVEL * 2 / 3
 #: the wrist term's floor of ``u_a . u_b`` (0: the bend may not turn by more than 90 deg across
 #: a close pair; a straight wrist that does not turn is fine) and its scale (sin^2 of 10 deg)
 WRIST_FLOOR = 0.0

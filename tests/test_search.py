@@ -493,9 +493,8 @@ def test_motion_stage_finds_the_one_motion_side_of_joint_1s_stop():
     """Hard job 2 (benchmarks/hard_jobs.py, Stäubli TX2-140, x y z a bounded, continuity on):
     its nearest frames straddle joint 1's +-180 deg stop. Without turned candidates the
     stage's one-motion starts were 1.83 and 2.17 m from C0 (and optimize ended 1.39 m away);
-    turned, the best start is a one-motion frame within 1.1 m (1.09 m; with the travel bound at 60 deg
-    a polished start at 0.99 m came first: at 75 deg the best ones score 0 and are not polished), near
-    the reference search's 978.7 mm, and the run from it reaches that."""
+    turned, the best start is a one-motion frame within 1 m, near the reference search's
+    978.7 mm, and the run from it reaches that."""
     job = _hard_family_job(2)
     problem = problem_from_job(job)
     assert problem.motion is not None
@@ -505,7 +504,7 @@ def test_motion_stage_finds_the_one_motion_side_of_joint_1s_stop():
     d = np.sqrt(
         np.sum(gs.weighted_delta(starts, problem.p0[list(problem.var)], problem.var, problem.angle_scale) ** 2, axis=1)
     )
-    assert scores[0] == 0 and d[0] < 1.1
+    assert scores[0] == 0 and d[0] < 1.0
     assert feasible_many(problem, starts[:1])[0]  # score 0: one motion by the exact check
     r = optimize(problem, x0=starts[0], maxiter=job.optimize.max_iterations, report_tolerance=False)
     assert r.feasible and r.distance < 0.9787 * 1.01
