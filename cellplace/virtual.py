@@ -86,6 +86,7 @@ def solve_branch(
     domega: ArrayLike | None = None,
     reference: ArrayLike | None = None,
     keep: bool = False,
+    segments: ArrayLike | None = None,
 ) -> BranchResult:
     """Virtual backward transform of ``(n, 4, 4)`` flange frames (m, base frame) in configuration ``s``.
 
@@ -103,11 +104,16 @@ def solve_branch(
     :func:`branch_derivatives` adds them later without solving again -- the same bits
     as solving with ``dwcp`` and ``domega`` (the values never depend on the derivatives;
     the derivatives are the same expressions of the same values, in the same order).
+
+    ``segments`` ``(G,)`` pose counts summing to ``n`` (optional): ``domega`` is then ``(m, G, 3)``,
+    one angular velocity per run of consecutive poses (a cell's stations stacked into one batch,
+    :meth:`cellplace.optimize.cell.CellProblem.evaluate`): the same bits as solving each run
+    alone with its ``(m, 1, 3)``.
     """
     deriv = dwcp is not None
     res, st = _solve_values(robot, flange2base, s, smoothing, reference)
     if deriv:
-        _derive(st, dwcp, domega, res)
+        _derive(st, dwcp, domega, res, segments)
     elif keep:
         res._state = st
     return res
@@ -228,8 +234,9 @@ def _solve_values(robot, flange2base, s, smoothing, reference):
     return res, st
 
 
-def _derive(st, dwcp, domega, res):
-    """The derivatives of :func:`solve_branch` from its values' state ``st`` (into ``res``)."""
+def _derive(st, dwcp, domega, res, segments=None):
+    """The derivatives of :func:`solve_branch` from its values' state ``st`` (into ``res``);
+    ``segments`` as for :func:`solve_branch` (``domega`` one row per run of poses)."""
     robot, g, n = st["robot"], st["g"], st["n"]
     px, py, gap, rho_abs, Rn = st["px"], st["py"], st["gap"], st["rho_abs"], st["Rn"]
     srho, sj, ye, e, on_axis = st["srho"], st["sj"], st["ye"], st["e"], st["on_axis"]
@@ -239,10 +246,17 @@ def _derive(st, dwcp, domega, res):
     ax, ay, kb3, w_dir, dwdir_dv = st["ax"], st["ay"], st["kb3"], st["w_dir"], st["dwdir_dv"]
     R03, m02, m12, m22, c4, s4 = st["R03"], st["m02"], st["m12"], st["m22"], st["c4"], st["s4"]
 
-    m = np.broadcast_shapes(np.shape(dwcp)[:-1], np.shape(domega)[:-1], (1, n))[0]
+    if segments is not None:  # one constant angular velocity per run of poses
+        ends = np.cumsum(np.asarray(segments, dtype=int))
+        if ends.size == 0 or ends[-1] != n or np.shape(domega)[-2] != ends.size:
+            raise ValueError("segments must count every pose once, one row of domega per segment")
+        m = np.broadcast_shapes(np.shape(dwcp)[:-1], (np.shape(domega)[0], n))[0]
+        om_seg, om_const, om = np.asarray(domega), None, None
+    else:
+        m = np.broadcast_shapes(np.shape(dwcp)[:-1], np.shape(domega)[:-1], (1, n))[0]
+        om_const = np.asarray(domega)[:, 0, :] if np.ndim(domega) == 3 and np.shape(domega)[1] == 1 else None
+        om = np.broadcast_to(domega, (m, n, 3))
     dp = np.broadcast_to(dwcp, (m, n, 3))
-    om_const = np.asarray(domega)[:, 0, :] if np.ndim(domega) == 3 and np.shape(domega)[1] == 1 else None
-    om = np.broadcast_to(domega, (m, n, 3))
     dpx, dpy, dpz = dp[..., 0], dp[..., 1], dp[..., 2]
 
     # ---- joint 1 -------------------------------------------------------------------
@@ -294,9 +308,20 @@ def _derive(st, dwcp, domega, res):
     R03_t = np.ascontiguousarray(R03.transpose(1, 2, 0))  # (3, 3, n)
     if om_const is not None:  # the same omega for every pose: one matrix product
         rot = (om_const @ R03_t.reshape(3, -1)).reshape(-1, 3, n)
+    elif segments is not None:  # one product per run, as each run solved alone (the same bits)
+        starts = ends - np.asarray(segments, dtype=int)
+        rot = np.concatenate(
+            [
+                (np.broadcast_to(om_seg[:, j], (m, 3)) @ R03_t[:, :, a:b].reshape(3, -1)).reshape(-1, 3, b - a)
+                for j, (a, b) in enumerate(zip(starts, ends))
+                if b > a
+            ]
+            or [np.zeros((m, 3, 0))],
+            axis=-1,
+        )
     o = []
     for i in range(3):  # three components, vectorised over parameters and poses
-        if om_const is not None:
+        if om_const is not None or segments is not None:
             oi = rot[:, i]
         else:
             oi = om[..., 0] * R03_t[0, i] + om[..., 1] * R03_t[1, i] + om[..., 2] * R03_t[2, i]

@@ -209,6 +209,30 @@ class CellLayout(Layout):
         return out
 
 
+def _pose_range(res, a, b):
+    """The poses ``a:b`` of a :class:`BranchResult` (views of its arrays)."""
+    out = {}
+    for f in dataclasses.fields(BranchResult):
+        v = getattr(res, f.name)
+        if v is None:
+            out[f.name] = None
+        elif f.name in ("dq", "dv", "dlateral", "dcos_elbow", "daxis1_gap"):
+            out[f.name] = v[:, a:b]
+        else:
+            out[f.name] = v[a:b]
+    return BranchResult(**out)
+
+
+def _candidate_range(res, M, n, a, b):
+    """Of a values-only :class:`BranchResult` of ``M`` candidates x ``n`` poses (flattened), the
+    poses ``a:b`` of every candidate, flattened again (``M * (b - a)``, copies)."""
+    out = {}
+    for f in dataclasses.fields(BranchResult):
+        v = getattr(res, f.name)
+        out[f.name] = None if v is None else v.reshape((M, n) + v.shape[1:])[:, a:b].reshape((-1,) + v.shape[1:])
+    return BranchResult(**out)
+
+
 def _stack(results):
     """One :class:`BranchResult` of all poses from per-station ones (poses concatenated)."""
     if len(results) == 1:
@@ -314,6 +338,13 @@ class CellProblem(Problem):
         self.continuity = bool(continuity)
         #: the motion's pose pairs (:func:`cell_motion`) with ``continuity``, else None
         self.motion = cell_motion(self.stations, self.slices, self.visit) if self.continuity else None
+        #: ``[(configuration, [station indices])]``: the stations with poses grouped by their
+        #: configuration (first appearance first), each group one backward transform
+        groups = {}
+        for i, st in enumerate(self.stations):
+            if self.slices[i].stop > self.slices[i].start:  # a solo problem's chain stations: blocks only
+                groups.setdefault(int(st.configuration), []).append(i)
+        self.config_groups = list(groups.items())
 
     def __repr__(self):  # Problem's dataclass repr names fields a cell does not have
         names = ", ".join(st.name for st in self.stations)
@@ -486,18 +517,33 @@ class CellProblem(Problem):
         B = frames[0]
         world2base = tf.invert(B)
         tans = self.tangents(x, frames) if derivatives else None
-        results = []
-        for i, st in enumerate(self.stations):
-            if self.slices[i].stop == self.slices[i].start:
-                continue  # a station of a solo problem's chain: its block only
-            F = world2base @ self.layout.station_frame(frames, i) @ self._flange2station[i]
-            kw = {"dwcp": tans[i][0], "domega": tans[i][1]} if derivatives else {}
-            ref = None if reference is None else reference[self.slices[i]]
-            res = solve_branch(self.robot, F, st.configuration, smoothing=smoothing, reference=ref, **kw)
-            if st.tool_axis is not None:  # q6 in closed form (toolaxis.py), as Problem.post does
-                res.tool_axis = st.tool_axis.apply(res, ref)
-            results.append(res)
-        return _stack(results), B
+        parts = {}
+        for c, group in self.config_groups:  # one backward transform per configuration
+            F = np.concatenate(
+                [world2base @ self.layout.station_frame(frames, i) @ self._flange2station[i] for i in group]
+            )
+            kw = {}
+            if derivatives:  # each station's angular velocities constant over its poses: one segment each
+                kw = {
+                    "dwcp": np.concatenate([tans[i][0] for i in group], axis=1),
+                    "domega": np.concatenate([tans[i][1] for i in group], axis=1),
+                    "segments": [self.slices[i].stop - self.slices[i].start for i in group],
+                }
+            ref = None if reference is None else np.concatenate([reference[self.slices[i]] for i in group])
+            res = solve_branch(self.robot, F, c, smoothing=smoothing, reference=ref, **kw)
+            a = 0
+            for i in group:
+                n = self.slices[i].stop - self.slices[i].start
+                part = res if len(group) == 1 else _pose_range(res, a, a + n)  # views: apply() writes through
+                st = self.stations[i]
+                if st.tool_axis is not None:  # q6 in closed form (toolaxis.py), as Problem.post does
+                    part.tool_axis = st.tool_axis.apply(part, None if ref is None else ref[a : a + n])
+                parts[i] = part
+                a += n
+            if len(group) == len(self.stations) and group == sorted(group):  # the stacking order already
+                if len(group) == 1 or all(self.stations[i].tool_axis is None for i in group):
+                    return res, B
+        return _stack([parts[i] for i in sorted(parts)]), B
 
     # -- exact checks ------------------------------------------------------------------------
     def _exact_many(self, X, extra=0.0, margin=None):
@@ -511,6 +557,18 @@ class CellProblem(Problem):
         parts = [b.frames(v) for b, v in zip(self.layout.blocks, self.layout.split(X))]
         world2base = tf.invert(parts[0])
         S = [self.layout.station_frame(parts, i) for i in range(len(self.stations))]
+        solved = {}
+        for c, group in self.config_groups:  # one backward transform per configuration, M x its poses
+            F = np.concatenate([(world2base @ S[i])[:, None] @ self._flange2station[i][None] for i in group], axis=1)
+            res = solve_branch(r, F.reshape(-1, 4, 4), c)
+            if len(group) == 1:
+                solved[group[0]] = res
+                continue
+            a = 0
+            for i in group:
+                n = self.slices[i].stop - self.slices[i].start
+                solved[i] = _candidate_range(res, M, F.shape[1], a, a + n)
+                a += n
         oks, results, wcps = [], [], []
         for i, st in enumerate(self.stations):
             n = self.slices[i].stop - self.slices[i].start
@@ -519,8 +577,7 @@ class CellProblem(Problem):
                 results.append(None)
                 wcps.append(np.zeros((M, 0, 3)))
                 continue
-            F = (world2base @ S[i])[:, None] @ self._flange2station[i][None]
-            res = solve_branch(r, F.reshape(-1, 4, 4), st.configuration)
+            res = solved[i]
             if st.tool_axis is not None:
                 res.tool_axis = st.tool_axis.apply(res)
             ok = (res.status != kin.OUT_OF_REACH) & r.within_limits(res.q)
