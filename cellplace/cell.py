@@ -81,6 +81,7 @@ __all__ = [
     "cell_check_document",
     "cell_optimize_document",
     "cell_yaml",
+    "cell_csv_columns",
     "cell_csv_rows",
     "write_cell_outputs",
 ]
@@ -247,16 +248,8 @@ def cell_from_data(data, file="<job>", job_dir=None):
         tcp2slot = read_frame(entry["tcp2slot"], **units)
         op_names, op_tcp2slot, op_tool_axis = _read_operations(entry.get("operations"), tcp2slot, **units)
         for k, axis in enumerate(op_tool_axis):
-            if axis is not None:  # closed form only (q6): the TCP on the flange axis
-                from .optimize.toolaxis import on_flange_axis, q6_rate
-
-                key = entry["operations"].list()[k]["tool_axis"]
-                _check_tool_axis(key, robot, tool)
-                if not on_flange_axis(tool) or q6_rate(robot) is None:  # whatever a job may allow
-                    raise key.error(
-                        "tool_axis in a cell needs the TCP on the flange axis and the flange axis joint 6's "
-                        "(the closed form); other tools: single-station jobs only"
-                    )
+            if axis is not None:  # as a job's: q6 in closed form on the flange axis, else per-pose angles
+                _check_tool_axis(entry["operations"].list()[k]["tool_axis"], robot, tool, spec, top)
         cf = entry.get("configuration")
         auto = isinstance(cf.value, str) and cf.value.strip().lower() == "auto"
         try:
@@ -984,13 +977,23 @@ def cell_yaml(cell, base2world, station2world, out_dir, configurations=None):
     return header + yaml.safe_dump(data, sort_keys=False, default_flow_style=None, allow_unicode=True)
 
 
+def cell_csv_columns(checked):
+    """The header of :func:`cell_csv_rows`: ``station``, :data:`cellplace.check.CSV_COLUMNS`, and
+    ``tool_axis_deg`` when a station has a ``tool_axis`` (empty for the other stations' poses)."""
+    angles = any(r.tool_axis is not None for r in checked.results)
+    return ("station", *chk.CSV_COLUMNS, *(("tool_axis_deg",) if angles else ()))
+
+
 def cell_csv_rows(checked):
-    """``poses.csv`` of a cell: a ``station`` column, then :data:`cellplace.check.CSV_COLUMNS`,
-    stations in visiting order."""
+    """``poses.csv`` of a cell: a ``station`` column, then :data:`cellplace.check.CSV_COLUMNS`
+    (and ``tool_axis_deg``, :func:`cell_csv_columns`), stations in visiting order."""
+    angles = any(r.tool_axis is not None for r in checked.results)
     rows = []
     for i in checked.cell.visit:
         name = checked.cell.stations[i].name
-        rows += [[name, *row] for row in chk.csv_rows(checked.results[i])]
+        res = checked.results[i]
+        pad = [""] if angles and res.tool_axis is None else []
+        rows += [[name, *row, *pad] for row in chk.csv_rows(res)]
     return rows
 
 
@@ -1005,7 +1008,7 @@ def write_cell_outputs(out_dir, cell, out, before, after):
             cell_yaml(cell, out.base2world, out.station2world, out_dir, getattr(out, "configurations", None)),
             encoding="utf-8",
         )
-        write_csv_text(stage.path("poses.csv"), ("station", *chk.CSV_COLUMNS), cell_csv_rows(after))
+        write_csv_text(stage.path("poses.csv"), cell_csv_columns(after), cell_csv_rows(after))
         plots.cell_plan(stage.path("plan.png"), before, after)
     return stage.written
 
@@ -1072,7 +1075,7 @@ def write_cell_files(out_dir, cell, out, before, after, plots=True, timing=True,
             head, _, rest = text.partition("\n")
             text = f"{head}\n# generated: {stamp}\n{rest}"
         stage.path("result.yaml").write_text(text, encoding="utf-8")
-        write_csv_text(stage.path("poses.csv"), ("station", *chk.CSV_COLUMNS), cell_csv_rows(after))
+        write_csv_text(stage.path("poses.csv"), cell_csv_columns(after), cell_csv_rows(after))
         names = []
         if plots:
             from . import plots as draw

@@ -422,13 +422,18 @@ def test_tool_axis_in_a_cell_station_in_closed_form(write_file):
     np.testing.assert_allclose(res.q, q, atol=1e-7)
 
 
-def test_tool_axis_off_the_flange_axis_is_refused_in_one_line():
+def test_tool_axis_off_the_flange_axis_gives_the_station_per_pose_angles():
+    """Formerly refused; now the station's poses get optimiser angles (tests/test_cell_toolaxis.py)."""
+    from cellplace.cell import cell_problem
+
     text = AUTO.replace(
         "    configuration: auto\n", "    configuration: auto\n    operations: [{name: pick, tool_axis: free}]\n"
     ).replace("tool: {xyz: [0, 0, 120]}", "tool: {xyz: [30, 0, 120]}")
-    with pytest.raises(InputError) as err:
-        parse_cell(HEAD.replace("{xyz: [0, 0, 120]}", "{xyz: [30, 0, 120]}") + textwrap.dedent(text), file="c.yaml")
-    assert "tool_axis needs the TCP on the flange axis" in err.value.message and err.value.key.endswith("tool_axis")
+    cell = parse_cell(HEAD.replace("{xyz: [0, 0, 120]}", "{xyz: [30, 0, 120]}") + textwrap.dedent(text), file="c.yaml")
+    problem = cell_problem(cell)
+    i = [s.name for s in cell.stations].index(next(s.name for s in cell.stations if s.auto))
+    assert problem.station_angles[i] is not None
+    assert problem.layout.angles.size == problem.slices[i].stop - problem.slices[i].start
 
 
 TOLERANT = """\

@@ -39,7 +39,17 @@ auto``: :func:`optimize_cell_auto` (each station screened alone, then every comb
 the plausible configurations up to :data:`MAX_COMBINATIONS`, else the ranked descent: estimates
 over sampled layouts, a few starts, coordinate descent, at most :data:`AUTO_BUDGET` cell
 optimisations). Stations with a
-``tool_axis`` turn q6 in closed form (:class:`~cellplace.optimize.toolaxis.ToolAxis`).
+``tool_axis`` turn q6 in closed form (:class:`~cellplace.optimize.toolaxis.ToolAxis`) where the
+TCP lies on the flange axis; off it (:class:`~cellplace.optimize.toolaxis.ToolAngleFreedom`)
+every such pose gets an optimiser angle: one
+:class:`~cellplace.optimize.variables.ToolAngles` block of the stacked poses after the frame
+blocks, the rows' angle columns sparse (:meth:`Problem.jacobian`), the reported angles each
+station's own rule (:meth:`CellProblem.settle_angles`, as ``check`` of the station).
+
+Evaluation: the stations are grouped by configuration and each group solved by one backward
+transform (:attr:`CellProblem.config_groups`; without tool angles each station's angular
+velocities go in as one segment, ``solve_branch(segments=...)``, the same bits as one solve per
+station).
 
 Motion (``continuity``, a cell's default): the stacked poses visited station by station in
 ``visit`` (each station's poses in their own order) must form one motion, as a job's
@@ -66,7 +76,7 @@ from ..virtual import BranchResult, solve_branch
 from .constants import FEASIBLE_BLOCK, LIMIT_EPS, PARAMS
 from .core import optimize
 from .problem import Problem
-from .variables import BoxPose, Layout
+from .variables import BoxPose, Layout, PoseDerivatives
 
 __all__ = [
     "BasePose",
@@ -123,7 +133,10 @@ class StationSpec:
     free: tuple = ()
     bounds: np.ndarray | None = None
     parent: int | None = None
-    #: the operations' free rotation about the TCP z (:class:`~cellplace.optimize.toolaxis.ToolAxis`) or None
+    #: the operations' free rotation about the TCP z or None: a
+    #: :class:`~cellplace.optimize.toolaxis.ToolAxis` (q6 in closed form) or, the TCP off the
+    #: flange axis, a :class:`~cellplace.optimize.toolaxis.ToolAngleFreedom` (one optimiser
+    #: variable per pose with the freedom, :attr:`CellProblem.layout`'s ToolAngles block)
     tool_axis: object = None
     #: ``(N, 2)`` grid indices and ``(N,)`` operations of its poses (the motion's close pairs;
     #: default one row ``(0, n)``, one operation)
@@ -185,8 +198,9 @@ class CellLayout(Layout):
     """Blocks ``[base, station 0, station 1, ...]`` stacked into one vector (as
     :class:`Layout`), with per station the chain of block indices (world -> station)."""
 
-    def __init__(self, base: BasePose, stations: Sequence[BoxPose], parents: Sequence[int | None]):
-        super().__init__([base, *stations])
+    def __init__(self, base: BasePose, stations: Sequence[BoxPose], parents: Sequence[int | None], angles=None):
+        # ``angles``: the per-pose tool angles of the stacked poses (a ToolAngles block, last)
+        super().__init__([base, *stations] + ([] if angles is None else [angles]))
         self.chains = []
         for i, parent in enumerate(parents):
             if parent is not None and not 0 <= parent < i:
@@ -312,15 +326,25 @@ class CellProblem(Problem):
         base.names = tuple(f"base.{n}" for n in base.names)  # unique names: read() gives one dict
         for b, st in zip(blocks, self.stations):
             b.names = tuple(f"{st.name}.{n}" for n in b.names)
-        self.layout = CellLayout(base, blocks, [st.parent for st in self.stations])
-        self.weights = self.layout.weights
+        counts = [st.slot2station.shape[0] for st in self.stations]
+        from .toolaxis import ToolAngleFreedom
+
+        #: per station its off-axis tool-axis freedom (a ToolAngleFreedom, its poses' angles
+        #: optimiser variables) or None; ``_q6`` per station its closed form (a ToolAxis) or None
+        self.station_angles = [
+            st.tool_axis if isinstance(st.tool_axis, ToolAngleFreedom) and n and st.tool_axis.enabled.any() else None
+            for st, n in zip(self.stations, counts)
+        ]
+        self._q6 = [None if isinstance(st.tool_axis, ToolAngleFreedom) else st.tool_axis for st in self.stations]
+        angles = self._angle_block(counts)
+        parents = [st.parent for st in self.stations]
+        self.layout = CellLayout(base, blocks, parents, angles)
         # Problem's attributes, for the pieces that are shared (limit and reach margins)
         self.p0 = np.asarray(base_p0, dtype=float)
         self.var = base_free
         self.bounds = base.bounds
         self.configuration = self.stations[0].configuration
         self.layout_is_cell = True
-        counts = [st.slot2station.shape[0] for st in self.stations]
         ends = np.cumsum(counts)
         self.slices = [slice(int(e - n), int(e)) for n, e in zip(counts, ends)]
         self.slot2box = np.concatenate([st.slot2station for st in self.stations])  # stacked, station frames
@@ -345,6 +369,81 @@ class CellProblem(Problem):
             if self.slices[i].stop > self.slices[i].start:  # a solo problem's chain stations: blocks only
                 groups.setdefault(int(st.configuration), []).append(i)
         self.config_groups = list(groups.items())
+        if angles is not None:
+            # the angles start (and count as "at the start") at the reported ones at the start frames
+            angles.start = angles.reference = self.settle_angles(self.layout.start)[self.layout.angle_slice]
+            self.layout = CellLayout(base, blocks, parents, angles)
+        #: distance weights of the layout's variables (m per unit; 0 for the tool angles)
+        self.weights = self.layout.weights
+
+    def _angle_block(self, counts):
+        """The ToolAngles block of the stacked poses of the stations with an off-axis
+        ``tool_axis`` (their own bounds; ``free`` poses unbounded), or None."""
+        from .variables import ToolAngles
+
+        poses, bounds, a = [], [], 0
+        for fr, n in zip(self.station_angles, counts):
+            if fr is not None:
+                own = fr.block()
+                poses.append(own.poses + a)
+                bounds.append(own.bounds)
+            a += n
+        if not poses:
+            return None
+        return ToolAngles(np.concatenate(poses), np.concatenate(bounds), int(a))
+
+    # -- tool angles (an off-axis tool_axis in a cell) --------------------------------------
+    def _station_targets(self, X):
+        """Per station its TCP targets in its frame turned by the poses' angles of ``X``
+        ``(..., k)``: a list of ``(N_i, 4, 4)`` (no angles: ``slot2station``) or ``(..., N_i, 4, 4)``."""
+        from .toolaxis import rz
+
+        psi = self.pose_angles(X)
+        out = []
+        for i, st in enumerate(self.stations):
+            if psi is None or self.station_angles[i] is None:
+                out.append(st.slot2station)
+            else:
+                out.append(st.slot2station @ rz(psi[..., self.slices[i]]))
+        return out
+
+    def _flanges(self, X):
+        """Per station ``flange2station`` (``(N_i, 4, 4)`` or ``(..., N_i, 4, 4)``) at the angles of ``X``."""
+        if self.layout.angles is None:
+            return self._flange2station
+        inv_tool = tf.invert(self.tool)
+        return [t if self.station_angles[i] is None else t @ inv_tool for i, t in enumerate(self._station_targets(X))]
+
+    def settle_angles(self, x):
+        """``x`` with the per-pose angles replaced by the reported ones at its frames: per
+        station with an off-axis ``tool_axis``
+        :meth:`~cellplace.optimize.toolaxis.ToolAngleFreedom.best_angles` in its configuration
+        (the largest worst margin per pose; with :attr:`continuity`, angles of one motion of the
+        station's own poses where the per-pose ones break it), as ``check`` reports them for
+        the station at these frames."""
+        x = np.array(x, dtype=float)
+        A = self.layout.angles
+        if A is None:
+            return x
+        from .toolaxis import Motion
+
+        base, frames = self.frames_at(x)
+        world2base = tf.invert(base)
+        psi = np.zeros(self.n_poses)
+        for i, fr in enumerate(self.station_angles):
+            if fr is None:
+                continue
+            st = self.stations[i]
+            tcp2base = world2base @ frames[i] @ st.slot2station
+            motion = Motion(*st.grid()) if self.continuity else None
+            psi[self.slices[i]] = fr.best_angles(
+                self.robot, st.configuration, tcp2base, self.tool, self.min_margin, motion
+            )
+        x[self.layout.angle_slice] = psi[A.poses]
+        return x
+
+    def frozen(self, x):
+        raise TypeError("a cell's tool angles are held per station: CellProblem.station_problem(x, i)")
 
     def __repr__(self):  # Problem's dataclass repr names fields a cell does not have
         names = ", ".join(st.name for st in self.stations)
@@ -372,28 +471,32 @@ class CellProblem(Problem):
         X = np.atleast_2d(np.asarray(X, dtype=float))
         parts = [b.frames(v) for b, v in zip(self.layout.blocks, self.layout.split(X))]
         world2base = tf.invert(parts[0])
+        flanges = self._flanges(X)
         out = [
-            (world2base @ self.layout.station_frame(parts, i))[:, None] @ self._flange2station[i][None]
-            for i in range(len(self.stations))
+            (world2base @ self.layout.station_frame(parts, i))[:, None] @ (f if f.ndim == 4 else f[None])
+            for i, f in enumerate(flanges)
         ]
         return np.concatenate(out, axis=1)
 
     # -- evaluation ------------------------------------------------------------------------
-    def tangents(self, x, frames=None):
-        """Per station ``(dwcp (k, N_i, 3), domega (k, 1, 3))`` in the base frame."""
+    def tangents(self, x, frames=None, wcps=None):
+        """Per station ``(dwcp (k, N_i, 3), domega (k, 1, 3))`` in the base frame, ``k`` the
+        frame variables (base and stations; a tool angle's direction is :meth:`evaluate`'s);
+        ``wcps`` per station its wrist centres in its frame (default: the untouched targets')."""
         values = self.layout.split(x)
         frames = self.layout.block_frames(x) if frames is None else frames
+        wcps = self._wcp_in_station if wcps is None else wcps
         B = frames[0]
         RT = B[:3, :3].T
-        k = self.n_vars
+        k = self.layout.frame_size
         out = []
         for i, chain in enumerate(self.layout.chains):
-            n = self._wcp_in_station[i].shape[0]
+            n = wcps[i].shape[0]
             dwcp = np.zeros((k, n, 3))
             dom = np.zeros((k, 1, 3))
             # points in every chain block's child frame, from the station outward
             pts = [None] * len(chain)
-            pts[-1] = self._wcp_in_station[i]
+            pts[-1] = wcps[i]
             for j in range(len(chain) - 2, -1, -1):
                 f = frames[chain[j + 1]]
                 pts[j] = pts[j + 1] @ f[:3, :3].T + f[:3, 3]
@@ -420,7 +523,7 @@ class CellProblem(Problem):
         values = self.layout.split(x)
         frames = self.layout.block_frames(x) if frames is None else frames
         chain = self.layout.chains[i]
-        out = np.zeros((self.n_vars, points.shape[0], 3))
+        out = np.zeros((self.layout.frame_size, points.shape[0], 3))
         pts = [None] * len(chain)
         pts[-1] = points
         for j in range(len(chain) - 2, -1, -1):
@@ -440,11 +543,14 @@ class CellProblem(Problem):
         base, frames = self.frames_at(x)
         st = self.stations[i]
         xyz, abc = tf.xyzabc_from_frame(frames[i])
+        # an off-axis tool_axis: the station's angles held at x's (turned targets, no freedom),
+        # as Problem.frozen does for a job's tolerance checks
+        held = self.station_angles[i] is not None
         return Problem(
             robot=self.robot,
             tool=self.tool,
             base2world=base,
-            slot2box=st.slot2station,
+            slot2box=self._station_targets(np.asarray(x, dtype=float))[i] if held else st.slot2station,
             configuration=st.configuration,
             p0=np.concatenate([xyz, abc]),
             var=(),
@@ -452,7 +558,7 @@ class CellProblem(Problem):
             angle_scale=self.angle_scale,
             min_margin=self.min_margin,
             smoothing=self.smoothing,
-            tool_axis=st.tool_axis,
+            tool_axis=None if held else st.tool_axis,
             motion=None if self.motion is None else _station_motion(st),
         )
 
@@ -513,17 +619,22 @@ class CellProblem(Problem):
             res, B = self.evaluate(x, smoothing, derivatives=False, reference=reference)
             self._fd_derivatives(np.asarray(x, dtype=float), res, smoothing)
             return res, B
+        x = np.asarray(x, dtype=float)
         frames = self.layout.block_frames(x)
         B = frames[0]
         world2base = tf.invert(B)
-        tans = self.tangents(x, frames) if derivatives else None
+        angles = self.layout.angles is not None
+        flanges = self._flanges(x)
+        wcps = None if not angles else [(f @ self.robot.geometry.B6_inv)[:, :3, 3] for f in flanges]
+        tans = self.tangents(x, frames, wcps) if derivatives else None
         parts = {}
         for c, group in self.config_groups:  # one backward transform per configuration
-            F = np.concatenate(
-                [world2base @ self.layout.station_frame(frames, i) @ self._flange2station[i] for i in group]
-            )
+            Fs = [world2base @ self.layout.station_frame(frames, i) @ flanges[i] for i in group]
+            F = np.concatenate(Fs)
             kw = {}
-            if derivatives:  # each station's angular velocities constant over its poses: one segment each
+            if derivatives and angles:  # the frame variables' directions, then one whose pose i part is its own angle
+                kw = self._angle_directions(group, Fs, tans)
+            elif derivatives:  # each station's angular velocities constant over its poses: one segment each
                 kw = {
                     "dwcp": np.concatenate([tans[i][0] for i in group], axis=1),
                     "domega": np.concatenate([tans[i][1] for i in group], axis=1),
@@ -535,15 +646,38 @@ class CellProblem(Problem):
             for i in group:
                 n = self.slices[i].stop - self.slices[i].start
                 part = res if len(group) == 1 else _pose_range(res, a, a + n)  # views: apply() writes through
-                st = self.stations[i]
-                if st.tool_axis is not None:  # q6 in closed form (toolaxis.py), as Problem.post does
-                    part.tool_axis = st.tool_axis.apply(part, None if ref is None else ref[a : a + n])
+                if self._q6[i] is not None:  # q6 in closed form (toolaxis.py), as Problem.post does
+                    part.tool_axis = self._q6[i].apply(part, None if ref is None else ref[a : a + n])
                 parts[i] = part
                 a += n
-            if len(group) == len(self.stations) and group == sorted(group):  # the stacking order already
-                if len(group) == 1 or all(self.stations[i].tool_axis is None for i in group):
+            if not angles and len(group) == len(self.stations) and group == sorted(group):  # stacking order
+                if len(group) == 1 or all(q is None for q in self._q6):
                     return res, B
-        return _stack([parts[i] for i in sorted(parts)]), B
+        res = _stack([parts[i] for i in sorted(parts)])
+        if angles:
+            if derivatives:
+                PoseDerivatives.split(res, self.layout.frame_size)
+            res.tool_axis = self.pose_angles(x)
+        return res, B
+
+    def _angle_directions(self, group, Fs, tans):
+        """``solve_branch``'s ``dwcp``, ``domega`` ``(k + 1, N_group, 3)`` of a configuration's
+        stations (flange targets ``Fs``): the frame variables' (``tans``, :meth:`tangents`) and a
+        last direction whose pose ``i`` part is the derivative w.r.t. pose ``i``'s own tool angle
+        (:meth:`~cellplace.optimize.toolaxis.ToolAngleFreedom.tangents`; 0 without one)."""
+        from .toolaxis import ToolAngleFreedom
+
+        k = self.layout.frame_size
+        col = self.layout.angles.column
+        dws, dos = [], []
+        for i, F in zip(group, Fs):
+            n = F.shape[0]
+            wcp = (F @ self.robot.geometry.B6_inv)[:, :3, 3]
+            aw, ao = ToolAngleFreedom.tangents(F @ self.tool, wcp)
+            has = (col[self.slices[i]] >= 0)[:, None]
+            dws.append(np.concatenate([tans[i][0], (aw * has)[None]]))
+            dos.append(np.concatenate([np.broadcast_to(tans[i][1], (k, n, 3)), (ao * has)[None]]))
+        return {"dwcp": np.concatenate(dws, axis=1), "domega": np.concatenate(dos, axis=1)}
 
     # -- exact checks ------------------------------------------------------------------------
     def _exact_many(self, X, extra=0.0, margin=None):
@@ -557,9 +691,16 @@ class CellProblem(Problem):
         parts = [b.frames(v) for b, v in zip(self.layout.blocks, self.layout.split(X))]
         world2base = tf.invert(parts[0])
         S = [self.layout.station_frame(parts, i) for i in range(len(self.stations))]
+        flanges = [f if f.ndim == 4 else f[None] for f in self._flanges(X)]  # (M or 1, N_i, 4, 4)
         solved = {}
         for c, group in self.config_groups:  # one backward transform per configuration, M x its poses
-            F = np.concatenate([(world2base @ S[i])[:, None] @ self._flange2station[i][None] for i in group], axis=1)
+            F = np.concatenate(
+                [
+                    np.broadcast_to((world2base @ S[i])[:, None] @ flanges[i], (M,) + flanges[i].shape[1:])
+                    for i in group
+                ],
+                axis=1,
+            )
             res = solve_branch(r, F.reshape(-1, 4, 4), c)
             if len(group) == 1:
                 solved[group[0]] = res
@@ -570,7 +711,7 @@ class CellProblem(Problem):
                 solved[i] = _candidate_range(res, M, F.shape[1], a, a + n)
                 a += n
         oks, results, wcps = [], [], []
-        for i, st in enumerate(self.stations):
+        for i in range(len(self.stations)):
             n = self.slices[i].stop - self.slices[i].start
             if n == 0:  # a station of a solo problem's chain: its block only
                 oks.append(np.ones((M, 0), dtype=bool))
@@ -578,13 +719,17 @@ class CellProblem(Problem):
                 wcps.append(np.zeros((M, 0, 3)))
                 continue
             res = solved[i]
-            if st.tool_axis is not None:
-                res.tool_axis = st.tool_axis.apply(res)
+            if self._q6[i] is not None:
+                res.tool_axis = self._q6[i].apply(res)
             ok = (res.status != kin.OUT_OF_REACH) & r.within_limits(res.q)
             ok &= (np.minimum(res.q - r.lower, r.upper - res.q) >= m).all(axis=-1)
             oks.append(ok.reshape(M, n))
             results.append(res)
-            wcps.append(np.einsum("mij,nj->mni", S[i][:, :3, :3], self._wcp_in_station[i]) + S[i][:, None, :3, 3])
+            if self.station_angles[i] is None or self.layout.angles is None:
+                wcps.append(np.einsum("mij,nj->mni", S[i][:, :3, :3], self._wcp_in_station[i]) + S[i][:, None, :3, 3])
+            else:  # the tool angles turn the wrist centres per candidate
+                w = (flanges[i] @ self.robot.geometry.B6_inv)[..., :3, 3]
+                wcps.append(np.einsum("mij,mnj->mni", S[i][:, :3, :3], w) + S[i][:, None, :3, 3])
         slacks = None
         if self.limits is not None:
             cell_ok, slacks = self.limits.exact(r, parts[0], S, wcps, results)
@@ -968,11 +1113,13 @@ def configuration_estimates(problem, plausible, layouts, beam=ESTIMATE_BEAM, pos
     combinations, only the ``beam`` with the smallest partial estimate are extended (a
     partial estimate is at most the full one, so this keeps the best ones likely, not
     surely). Vectorised over layouts."""
-    from .cellsearch import _pose_subset
+    from .cellsearch import _pose_subset, _with_angles
 
     sub = _pose_subset(problem, poses)
     configs = sorted({c for p in plausible for c in p})
-    S = _station_scores(sub, np.atleast_2d(layouts), configs)
+    # per-pose tool angles: scored at 0, as the global stage's candidates (the subset has its own)
+    frame = np.atleast_2d(layouts)[:, : problem.layout.frame_size]
+    S = _station_scores(sub, _with_angles(sub, frame), configs)
     combos = [()]
     total = np.zeros((1, np.atleast_2d(layouts).shape[0]))
     for i, p in enumerate(plausible):
@@ -1098,11 +1245,11 @@ def _ranked_descent(problem, plausible, auto, solo_x, run, done, budget):
     """Steps 1-4 of :func:`optimize_cell_auto`'s ranked descent: ``(best CellResult, the
     choice's record {stopped, estimates})``. ``run(configs, stage)`` optimises a combination
     once (``done`` its memo: a combination tried again costs nothing)."""
-    from .cellsearch import cell_design
+    from .cellsearch import _with_angles, cell_design
 
     layouts = [problem.start()] + [_full_layout(problem, i, solo, xs) for i, solo, xs in solo_x]
     first = problem.with_configurations([p[0] for p in plausible])
-    design = cell_design(first, ESTIMATE_LAYOUTS, 0)[1:] if problem.n_vars else np.zeros((0, 0))
+    design = _with_angles(first, cell_design(first, ESTIMATE_LAYOUTS, 0)[1:]) if problem.n_vars else np.zeros((0, 0))
     X = np.vstack([np.array(layouts), design]) if len(design) else np.array(layouts)
     estimates = configuration_estimates(problem, plausible, X)
     starts = [tuple(p[0] for p in plausible)]

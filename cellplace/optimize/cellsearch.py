@@ -246,7 +246,7 @@ def _wcps(problem, slot2station):
 def _angle_columns(problem):
     """``(k,)`` per stacked variable 3 for an angle, 0 for a length (the ``var`` convention of
     :func:`cellplace.search.weighted_delta`: only ``>= 3`` matters)."""
-    return [3 if j >= 3 else 0 for b in problem.layout.blocks for j in b.free]
+    return [3 if j >= 3 else 0 for b in problem.layout.blocks if not b.per_pose for j in b.free]
 
 
 def _anchor(problem):
@@ -301,13 +301,18 @@ def cell_design(problem, n_candidates=gs.DEFAULT_CANDIDATES, seed=0, tilt_range=
       in the candidate base's shell); without such stations the base keeps its start
       position there. Bounded positions of the block are clipped into their bounds.
 
-    The design is clipped into the layout's bounds. Deterministic for a given ``seed``."""
+    The design is clipped into the layout's bounds. Deterministic for a given ``seed``.
+    Per-pose tool angles (an off-axis ``tool_axis``) are not designed: the rows hold the
+    frame variables only, ``(M, layout.frame_size)`` (:func:`cell_starts` scores them with
+    the angles at 0 and settles them per start, as a job's global stage does)."""
     layout = problem.layout
     n_candidates = max(1, int(n_candidates))
-    start = problem.start()
+    kf = layout.frame_size
+    start = problem.start()[:kf]
     count = n_candidates - 1
     plans, ncol = [], 0
-    for block in layout.blocks:
+    blocks = [b for b in layout.blocks if not b.per_pose]  # the frame blocks (the angle block is last)
+    for block in blocks:
         if block.size == 0:
             plans.append(None)
             continue
@@ -319,8 +324,8 @@ def cell_design(problem, n_candidates=gs.DEFAULT_CANDIDATES, seed=0, tilt_range=
         plans.append((ncol, finite, pos, ang, shell))
         ncol += cols
     U = gs._sobol(ncol, count, seed)
-    P = [np.tile(b.p0, (U.shape[0], 1)) for b in layout.blocks]  # (count, 6) per block
-    for bi, block in enumerate(layout.blocks):
+    P = [np.tile(b.p0, (U.shape[0], 1)) for b in blocks]  # (count, 6) per block
+    for bi, block in enumerate(blocks):
         plan = plans[bi]
         if plan is None:
             continue
@@ -341,7 +346,7 @@ def cell_design(problem, n_candidates=gs.DEFAULT_CANDIDATES, seed=0, tilt_range=
                     P[bi][:, block.free[i]] = block.bounds[i, 0] + U[:, col] * (block.bounds[i, 1] - block.bounds[i, 0])
                     col += 1
     # shell placements: the base from the world-fixed stations, then each station from its base
-    for bi, block in enumerate(layout.blocks):
+    for bi, block in enumerate(blocks):
         plan = plans[bi]
         if plan is None or not plan[4]:
             continue
@@ -369,9 +374,16 @@ def cell_design(problem, n_candidates=gs.DEFAULT_CANDIDATES, seed=0, tilt_range=
         for i in pos:
             j = block.free[i]
             P[bi][:, j] = t[:, j] if not finite[i] else np.clip(t[:, j], block.bounds[i, 0], block.bounds[i, 1])
-    X = np.hstack([P[bi][:, list(b.free)] for bi, b in enumerate(layout.blocks)]).reshape(U.shape[0], -1)
-    X = np.clip(X, layout.bounds[:, 0], layout.bounds[:, 1])
+    X = np.hstack([P[bi][:, list(b.free)] for bi, b in enumerate(blocks)]).reshape(U.shape[0], -1)
+    X = np.clip(X, layout.bounds[:kf, 0], layout.bounds[:kf, 1])
     return np.vstack([start[None], X])
+
+
+def _with_angles(problem, Y):
+    """Frame-variable rows ``Y`` ``(M, frame_size)`` of ``problem`` with its tool angles at 0
+    appended (``(M, k)``; ``Y`` itself without angles): how the global stage scores them."""
+    extra = problem.n_vars - problem.layout.frame_size
+    return Y if extra == 0 else np.hstack([Y, np.zeros((Y.shape[0], extra))])
 
 
 # ----------------------------------------------------------------------------------------
@@ -389,36 +401,45 @@ def cell_starts(problem, budget: SearchSpec, screen_poses=SCREEN_POSES, polish_p
     (:func:`cellplace.search.select_starts`, equal scores: nearer the start first), a
     compass-search polish of the score on about ``polish_poses`` poses when some start
     scores above 0 (a start whose full score got worse is put back), starts that met merged.
-    Deterministic for a given ``budget.seed``."""
+    Deterministic for a given ``budget.seed``.
+
+    Per-pose tool angles (an off-axis ``tool_axis``), as a job's global stage: the design and
+    the polish move the frame variables only, every candidate scored with its angles at 0;
+    each start's angles then settled (:meth:`CellProblem.settle_angles`)."""
     k = problem.n_vars
-    if budget.starts <= 0 or k == 0:
+    kf = problem.layout.frame_size
+    if budget.starts <= 0 or kf == 0:
         return np.zeros((0, k)), np.zeros(0)
     var = _angle_columns(problem)
     scale = problem.angle_scale
     x0 = problem.start()
     X = cell_design(problem, budget.candidates, budget.seed)
-    dist = np.sqrt(np.sum(gs.weighted_delta(X, x0, var, scale) ** 2, axis=1))
-    coarse = score_cells(_pose_subset(problem, screen_poses), X)
+    dist = np.sqrt(np.sum(gs.weighted_delta(X, x0[:kf], var, scale) ** 2, axis=1))
+    screen = _pose_subset(problem, screen_poses)
+    coarse = score_cells(screen, _with_angles(screen, X))
     keep = np.lexsort((dist, coarse))[: max(budget.starts, gs.RESCORE_PER_START * budget.starts)]
     keep = np.union1d(keep, [0])  # the start always competes on every pose
     Xk, dk = X[keep], dist[keep]
-    fine = score_cells(problem, Xk)
+    fine = score_cells(problem, _with_angles(problem, Xk))
     pick = gs.select_starts(Xk, fine, var, scale, budget.starts, gs.MIN_DISTANCE, tiebreak=dk)
     starts, scores = Xk[pick], fine[pick]
     if np.any(scores > 0):  # nothing to polish at score 0
         sub = _pose_subset(problem, polish_poses)
 
         def pscore(Y):
-            return score_cells(sub, Y)
+            return score_cells(sub, _with_angles(sub, Y))
 
-        moved, _ = gs.polish(pscore, starts, pscore(starts), var, problem.layout.bounds, scale)
-        moved_scores = score_cells(problem, moved)
+        moved, _ = gs.polish(pscore, starts, pscore(starts), var, problem.layout.bounds[:kf], scale)
+        moved_scores = score_cells(problem, _with_angles(problem, moved))
         back = moved_scores > scores
         starts = np.where(back[:, None], starts, moved)
         scores = np.where(back, scores, moved_scores)
-        d = np.sqrt(np.sum(gs.weighted_delta(starts, x0, var, scale) ** 2, axis=1))
+        d = np.sqrt(np.sum(gs.weighted_delta(starts, x0[:kf], var, scale) ** 2, axis=1))
         pick = gs.select_starts(starts, scores, var, scale, budget.starts, gs.MIN_DISTANCE, tiebreak=d)
         starts, scores = starts[pick], scores[pick]
+    starts = _with_angles(problem, starts)
+    if k > kf:  # the reported angles at each start's frames
+        starts = np.stack([problem.settle_angles(x) for x in starts]).reshape(-1, k)
     d = np.sqrt(np.sum(((starts - x0) * problem.weights) ** 2, axis=1))
     keep = d > SAME_START
     return starts[keep], scores[keep]
@@ -704,6 +725,9 @@ def prove_cell(problem, allowed=None, labels=None, max_cells=PROOF_CELLS):
         return shells[c]
 
     present = [i for i, st in enumerate(stations) if st.slot2station.shape[0] > 0]
+    # stations with per-pose tool angles (an off-axis tool_axis): their wrist centres turn with the
+    # angles, so the WCP arguments (2, 3) leave them out (a proof over the others still holds)
+    fixed = [i for i in present if getattr(problem, "station_angles", [None] * len(stations))[i] is None]
     # 1. a station none of whose configurations lets joint 3 reach
     for i in present:
         if all(not shell(c).r_intervals for c in allowed[i]):
@@ -715,15 +739,15 @@ def prove_cell(problem, allowed=None, labels=None, max_cells=PROOF_CELLS):
                 {"r_min": shell(allowed[i][0]).r_min, "r_max": shell(allowed[i][0]).r_max},
             )
     # 2. enclosing balls: each station alone, then each rigid group of several stations
-    singles = [[(i, np.eye(4))] for i in present]
-    groups = [[m for m in g if m[0] in present] for g in _rigid_groups(problem).values()]
+    singles = [[(i, np.eye(4))] for i in fixed]
+    groups = [[m for m in g if m[0] in fixed] for g in _rigid_groups(problem).values()]
     for members in singles + [g for g in groups if len(g) > 1]:
         found = _group_ball(problem, members, allowed, shell, labels)
         if found is not None:
             return found
     # 3. the base fixed: each station's frame relative to the base is its only freedom
     if problem.layout.blocks[0].size == 0:
-        for i in present:
+        for i in fixed:
             found = _fixed_base_proof(problem, i, allowed[i], margins, shell, labels, max_cells)
             if found is not None:
                 return found

@@ -261,7 +261,6 @@ def continuity_rows(problem, res, derivatives=True, allow=None, rows=None):
             Js[-1] = problem.jacobian(Js[-1], a, per_a, b, per_b)
 
     # transfer rows: a cell's steps from one station to the next, joints of less than a turn
-    # (a cell has no per-pose tool angles: no ``diag`` here)
     if transfers.size and narrow.any():
         order = np.arange(q.shape[0]) if pairs.order is None else pairs.order
         ta, tb, nj = order[transfers - 1], order[transfers], joints[narrow]
@@ -270,6 +269,15 @@ def continuity_rows(problem, res, derivatives=True, allow=None, rows=None):
         if derivatives:
             dd = dq[:, tb][:, :, nj] - dq[:, ta][:, :, nj]
             Js.append((-(d / TRANSFER)[None] * dd).reshape(dq.shape[0], -1).T)
+            if diag is not None:  # a cell's per-pose tool angles: the row moves with both poses' angles
+                w = -(d / TRANSFER)
+                Js[-1] = problem.jacobian(
+                    Js[-1],
+                    np.repeat(tb, nj.size),
+                    (w * diag.dq[tb][:, nj]).ravel(),
+                    np.repeat(ta, nj.size),
+                    (-w * diag.dq[ta][:, nj]).ravel(),
+                )
     g = np.concatenate(gs)
     if subset:
         return g, _rows_jacobian(problem, res, np.asarray(rows, dtype=int), chart, allow)

@@ -31,6 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .. import transforms as tf
 from ..robot import link_frames
 from .constraints import _Constraint, _with_t
 
@@ -514,10 +515,14 @@ class StationLimits:
     # -- smooth rows ------------------------------------------------------------------------
     def rows(self, problem, res, x):
         """``g (R,)`` (>= 0 feasible, units of the robot's reach; sines for ``min_wrist``) and
-        the Jacobian ``(R, k)`` through the base and station variables."""
+        the Jacobian ``(R, k)`` through the base and station variables (and, with per-pose tool
+        angles, a sparse one with their columns: :meth:`~cellplace.optimize.problem.Problem.jacobian`)."""
         robot = problem.robot
         reach = max(robot.reach, 1e-3)
-        k = problem.n_vars
+        k = problem.layout.frame_size
+        angles = problem.layout.angles is not None
+        diag = getattr(res, "diag", None) if angles else None
+        per = {}  # row block index -> (poses, derivative w.r.t. each pose's own angle)
         frames = problem.layout.block_frames(x)
         B = frames[0]
         base_block = problem.layout.blocks[0]
@@ -563,14 +568,28 @@ class StationLimits:
                     dze[col] += 1.0 if kk == 2 else 0.0
                 else:
                     dze[col] += np.cross(axes[kk], world - B[:3, 3])[:, 2]
+            if diag is not None:  # the elbow moves with the pose's own angle through joints 1, 2
+                dth_a = diag.dq @ robot.joint_map.T
+                da = sum(np.cross(fd[:, j, :3, 2], pe - fd[:, j, :3, 3]) @ z_row * dth_a[:, j] for j in (0, 1))
+                per[len(gs)] = (np.arange(pe.shape[0]), da / reach)
             gs.append((ze - self.floor - self.clearance - CELL_EPS) / reach)
             js.append(dze.T / reach)
+            targets = problem._station_targets(x) if angles else None
             for i, sl in enumerate(problem.slices):
                 if sl.stop == sl.start:
                     continue
                 S = problem.layout.station_frame(frames, i)
-                w = problem._wcp_in_station[i] @ S[:3, :3].T + S[:3, 3]
-                dw = problem.world_tangents(x, i, problem._wcp_in_station[i], frames)
+                own = problem._wcp_in_station[i]
+                if angles and problem.station_angles[i] is not None:  # the centres turned by the angles
+                    from .toolaxis import ToolAngleFreedom
+
+                    flange = targets[i] @ tf.invert(problem.tool)
+                    own = (flange @ robot.geometry.B6_inv)[:, :3, 3]
+                    tcp = S @ targets[i]  # (N_i, 4, 4) world
+                    aw, _ = ToolAngleFreedom.tangents(tcp, own @ S[:3, :3].T + S[:3, 3])
+                    per[len(gs)] = (np.arange(sl.start, sl.stop), aw[:, 2] / reach)
+                w = own @ S[:3, :3].T + S[:3, 3]
+                dw = problem.world_tangents(x, i, own, frames)
                 gs.append((w[:, 2] - self.floor - self.clearance - CELL_EPS) / reach)
                 js.append(dw[..., 2].T / reach)
         if self.gap is not None:
@@ -591,12 +610,26 @@ class StationLimits:
             if self.reach_margin > 0 or self.min_elbow > 0:
                 r_hi, r_lo = workspace_radii(shim)
                 r, dr = _dr(shim, res)
+                if diag is not None:  # each pose's own angle: the same factor times its dcos_elbow
+                    g = robot.geometry
+                    da = (g.a2 * g.L3 / np.maximum(r, 1e-9)) * diag.dcos_elbow
+                    poses = np.arange(r.shape[0])
+                    per[len(gs)], per[len(gs) + 1] = (poses, -da / reach), (poses, da / reach)
                 gs += [(r_hi - r) / reach, (r - r_lo) / reach]
                 js += [-dr.T / reach, dr.T / reach]
             if self.min_wrist > 0:
                 sg = np.sign(res.sin_q5)
+                if diag is not None:
+                    per[len(gs)] = (np.arange(res.q.shape[0]), sg * _dsin5(shim, res, diag.dq))
                 gs.append(np.abs(res.sin_q5) - np.sin(self.min_wrist + DESIGN_EPS))
                 js.append((sg[None] * _dsin5(shim, res)).T)
+        if angles:
+            from scipy import sparse
+
+            if not gs:
+                return np.zeros(0), sparse.csr_matrix((0, problem.n_vars))
+            blocks = [problem.jacobian(J, *per[b]) if b in per else problem.jacobian(J, None) for b, J in enumerate(js)]
+            return np.concatenate(gs), sparse.vstack(blocks, format="csr")
         if not gs:
             return np.zeros(0), np.zeros((0, k))
         return np.concatenate(gs), np.vstack(js)

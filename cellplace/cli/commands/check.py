@@ -114,13 +114,13 @@ def _check_cell(cell, frame, config, as_json, csv_file, report=None):
     from ...cell import (
         base_line,
         cell_check_document,
+        cell_csv_columns,
         cell_csv_rows,
         check_cell,
         motion_line,
         refuse_options,
         station_line,
     )
-    from ...check import CSV_COLUMNS
     from ...fileio import write_csv
 
     refuse_options(cell, frame=frame, config=config)
@@ -128,7 +128,7 @@ def _check_cell(cell, frame, config, as_json, csv_file, report=None):
     if report is not None:
         report(checked)
     if csv_file:
-        write_csv(csv_file, ("station", *CSV_COLUMNS), cell_csv_rows(checked))
+        write_csv(csv_file, cell_csv_columns(checked), cell_csv_rows(checked))
     if as_json:
         emit_json(cell_check_document(checked))
     else:
