@@ -342,6 +342,19 @@ def test_offaxis_cell_check_round_trip_and_outputs(offaxis_runs, tmp_path):
     )
     # the angles are not all the same (they are chosen per pose) and some far one turns a lot
     assert max(abs(a) for a in angles["far"]) > 30
+    # export: each pose's Cartesian target is the turned one, the one its joints reach
+    from cellplace import kinematics as kin
+
+    r3 = runner.invoke(main, ["export", str(out_dir), "--format", "json", "--out", str(tmp_path / "exp")])
+    assert r3.exit_code == 0, r3.output
+    for name in ("near", "far"):
+        (path,) = (tmp_path / "exp").glob(f"S*_{name}_export.json")
+        poses = json.loads(path.read_text())["poses"]
+        q = np.radians([p["q"] for p in poses])
+        tcp = kin.fk_tcp(free.robot, q, free.tool)
+        target = np.array([p["tcp_in_base"]["matrix"] for p in poses])
+        np.testing.assert_allclose(target[:, :3, :3], tcp[:, :3, :3], atol=1e-5)
+        np.testing.assert_allclose(target[:, :3, 3], tcp[:, :3, 3] * 1e3, atol=1e-3)
 
 
 def test_closed_form_and_fixed_stations_keep_their_csv_columns(tmp_path):
