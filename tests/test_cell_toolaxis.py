@@ -92,6 +92,8 @@ def test_grouped_evaluation_is_bit_identical_to_one_solve_per_station(tray, conf
             assert np.array_equal(getattr(res, f), np.concatenate([getattr(p, f) for p in parts], axis=1)), f
         # the exact checks' batched transform too (M candidates x each station's poses)
         X = np.stack([x, problem.start()])
+        if t == 3:  # enough candidates that _exact_many solves station by station (GROUP_POSES)
+            X = np.tile(X, (40, 1))
         _, (results, _) = problem._exact_many(X)
         for i, st in enumerate(problem.stations):
             F = problem.flange2base(X)[:, problem.slices[i]].reshape(-1, 4, 4)

@@ -693,14 +693,14 @@ class CellProblem(Problem):
         S = [self.layout.station_frame(parts, i) for i in range(len(self.stations))]
         flanges = [f if f.ndim == 4 else f[None] for f in self._flanges(X)]  # (M or 1, N_i, 4, 4)
         solved = {}
-        for c, group in self.config_groups:  # one backward transform per configuration, M x its poses
-            F = np.concatenate(
-                [
-                    np.broadcast_to((world2base @ S[i])[:, None] @ flanges[i], (M,) + flanges[i].shape[1:])
-                    for i in group
-                ],
-                axis=1,
-            )
+        # one backward transform per configuration (M x its poses) while the calls' overhead
+        # dominates; many candidates: one per station (no copies of stacked arrays; the same bits)
+        groups = self.config_groups
+        if M * self.n_poses > GROUP_POSES:
+            groups = [(c, [i]) for c, g in self.config_groups for i in g]
+        for c, group in groups:
+            Fs = [(world2base @ S[i])[:, None] @ flanges[i] for i in group]  # (M, N_i, 4, 4)
+            F = Fs[0] if len(Fs) == 1 else np.concatenate(Fs, axis=1)
             res = solve_branch(r, F.reshape(-1, 4, 4), c)
             if len(group) == 1:
                 solved[group[0]] = res
@@ -1005,6 +1005,11 @@ def _tolerance_stage(problem, first, solver, objective, maxiter, progress):
         tolerance_check=ToleranceCheck(held, n_frames, failure),
     )
 
+
+#: :meth:`CellProblem._exact_many` solves the stations of a configuration together up to this
+#: many candidate poses (M x N), beyond it station by station (copying the stacked arrays
+#: costs more than the calls then)
+GROUP_POSES = 4096
 
 #: the most combinations of the stations' plausible configurations tried one by one
 MAX_COMBINATIONS = 64
