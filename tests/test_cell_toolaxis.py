@@ -370,3 +370,14 @@ def test_closed_form_and_fixed_stations_keep_their_csv_columns(tmp_path):
     rows = cell_csv_rows(checked)
     assert cols[-1] == "tool_axis_deg" and all(len(r) == len(cols) for r in rows)
     assert [r[-1] == "" for r in rows] == [False] * 6 + [True] * 6
+
+
+def test_fd_gradients_of_an_angle_cell_agree_with_the_analytic_ones(tray):
+    problem = _angle_cell(tray)
+    x = problem.start() + 0.02 * np.cos(np.arange(problem.n_vars) + 0.3)
+    res = problem.evaluate(x, smoothing=1e-3)[0]
+    problem.gradients = "fd"
+    fd = problem.evaluate(x, smoothing=1e-3, reference=res.q)[0]
+    np.testing.assert_allclose(fd.dq, res.dq, atol=2e-5)
+    np.testing.assert_allclose(fd.diag.dq, res.diag.dq, atol=2e-5)
+    np.testing.assert_allclose(fd.diag.dcos_elbow, res.diag.dcos_elbow, atol=2e-5)
