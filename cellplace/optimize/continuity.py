@@ -172,6 +172,31 @@ class MotionContinuity(_Constraint):
         return g, (_with_t(J, 0.0, epigraph) if derivatives else None)
 
 
+def _chart_constants(problem):
+    """``(mid (6,), joints, H, narrow)`` of :func:`_chart` that depend on the problem only (its
+    robot's limits, its margins), kept on the problem (a copy with other margins or another
+    robot makes its own): the middle of each range, the joints of at most a turn, their half
+    range less the margin and CHART_EPS, which of them are under a turn."""
+    r = problem.robot
+    owner = (id(problem), id(r), getattr(problem, "min_margin", None))
+    kept = problem.__dict__.get("_chart_constants")
+    if kept is not None and kept[0] == owner:
+        return kept[1]
+    half = 0.5 * (r.upper - r.lower)
+    mid = 0.5 * (r.upper + r.lower)
+    joints = np.flatnonzero(r.upper - r.lower <= 2 * np.pi + 1e-9)
+    # CHART_EPS from the stop, so that the check's chart (to 1e-9) sees the same side. A joint
+    # whose values spread less than CHART_EPS is one chart wherever it is (the paper robot's
+    # q4 = 180 at every pose, on its stop): its rows are the constant H / 2 (a row of value 0
+    # with a noise gradient would only confuse the solver's QP).
+    H = (half[joints] - problem.joint_margins()[joints]) - CHART_EPS
+    narrow = (r.upper - r.lower)[joints] < 2 * np.pi - 1e-9  # one in-limit value: transfer rows
+    for a in (mid, joints, H, narrow):
+        a.setflags(write=False)
+    problem.__dict__["_chart_constants"] = (owner, (mid, joints, H, narrow))
+    return mid, joints, H, narrow
+
+
 def _chart(problem, q, allow=None):
     """The chart rows' quantities (see the module text): ``(joints, transfers, narrow, c, H,
     still)``: the joints of at most a turn, a cell's transfer positions, which of those joints
@@ -179,16 +204,11 @@ def _chart(problem, q, allow=None):
     range less the margin and CHART_EPS (``(nj,)``, or ``(N, nj)`` less ``allow`` as in
     :func:`continuity_rows`), ``still`` the joints whose values spread less than CHART_EPS."""
     pairs = problem.motion
-    r = problem.robot
     seq = slice(None) if pairs.order is None else pairs.order  # the visiting order (chart rows)
-    half = 0.5 * (r.upper - r.lower)
-    mid = 0.5 * (r.upper + r.lower)
-    joints = np.flatnonzero(r.upper - r.lower <= 2 * np.pi + 1e-9)
-    H = half[joints] - problem.joint_margins()[joints]
+    mid, joints, H, narrow = _chart_constants(problem)
     # chart rows: every pose, on one chart along the visiting order (see the module text)
     ql = q[seq][:, joints]
     transfers = pairs.transfers if pairs.transfers is not None and ql.shape[0] else np.zeros(0, int)
-    narrow = (r.upper - r.lower)[joints] < 2 * np.pi - 1e-9  # one in-limit value: transfer rows
     if ql.shape[0]:
         steps = _wrap(np.diff(ql, axis=0))
         if transfers.size and narrow.any():  # the chart goes on across a transfer (module text)
@@ -204,11 +224,6 @@ def _chart(problem, q, allow=None):
         spread = unwrapped.max(axis=0) - unwrapped.min(axis=0)
     else:
         c, spread = ql, np.zeros(len(joints))
-    # CHART_EPS from the stop, so that the check's chart (to 1e-9) sees the same side. A joint
-    # whose values spread less than CHART_EPS is one chart wherever it is (the paper robot's
-    # q4 = 180 at every pose, on its stop): its rows are the constant H / 2 (a row of value 0
-    # with a noise gradient would only confuse the solver's QP).
-    H = H - CHART_EPS
     if allow is not None:
         H = np.maximum(H - allow[:, joints], 1e-6)  # (N, J)
     return joints, transfers, narrow, c, H, spread < CHART_EPS
@@ -266,7 +281,8 @@ def continuity_rows(problem, res, derivatives=True, allow=None, rows=None, wrist
 
     ``allow`` ``(N, 6)`` (rad, optional): per pose the worst-case change of each joint under
     a frame error (:mod:`.tolerance`): the chart rows keep it from the stop (``H - allow``,
-    as the tolerant limit rows) and the travel rows from ``TRAVEL`` (``T - allow_a - allow_b``).
+    as the tolerant limit rows), the travel rows from ``TRAVEL`` (``T - allow_a - allow_b``) and
+    a cell's transfer rows from ``TRANSFER`` (``S - allow_a - allow_b``).
     ``wrist_allow`` ``(A (N,), B (N,))`` (optional, :meth:`.tolerance.Allowances.wrist`): per
     pose the worst-case change ``A`` of the bend vector ``u`` and its length ``B``, held fixed:
     a wrist row keeps ``A_a B_b + B_a A_b + A_a A_b`` (the most ``u_a . u_b`` can lose) above
@@ -284,7 +300,7 @@ def continuity_rows(problem, res, derivatives=True, allow=None, rows=None, wrist
     q = res.q
     dq = res.dq if derivatives else None  # (k, N, 6)
     seq = slice(None) if pairs.order is None else pairs.order  # the visiting order (chart rows)
-    mid = 0.5 * (r.upper + r.lower)
+    mid = _chart_constants(problem)[0]
     chart = _chart(problem, q, allow)
     joints, transfers, narrow, c, H, still = chart
     gs, Js = [], []
@@ -301,7 +317,8 @@ def continuity_rows(problem, res, derivatives=True, allow=None, rows=None, wrist
 
     # travel rows: close pairs
     a, b = pairs.close[:, 0], pairs.close[:, 1]
-    delta = _wrap(q[b][:, joints] - q[a][:, joints])
+    qj = q[:, joints]  # (the same values as q[b][:, joints], one gather of the joints)
+    delta = _wrap(qj[b] - qj[a])
     T = TRAVEL if allow is None else np.maximum(TRAVEL - allow[a][:, joints] - allow[b][:, joints], 1e-6)
     gs.append(((T * T - delta * delta) / (2 * T)).ravel())
     if derivatives:
@@ -353,12 +370,13 @@ def continuity_rows(problem, res, derivatives=True, allow=None, rows=None, wrist
         order = np.arange(q.shape[0]) if pairs.order is None else pairs.order
         ta, tb, nj = order[transfers - 1], order[transfers], joints[narrow]
         d = _in_limits(q[tb][:, nj], mid[nj]) - _in_limits(q[ta][:, nj], mid[nj])
-        gs.append(((TRANSFER * TRANSFER - d * d) / (2 * TRANSFER)).ravel())
+        S = _transfer_bound(allow, ta, tb, nj)
+        gs.append(((S * S - d * d) / (2 * S)).ravel())
         if derivatives:
             dd = dq[:, tb][:, :, nj] - dq[:, ta][:, :, nj]
-            Js.append((-(d / TRANSFER)[None] * dd).reshape(dq.shape[0], -1).T)
+            Js.append((-(d / S)[None] * dd).reshape(dq.shape[0], -1).T)
             if diag is not None:  # a cell's per-pose tool angles: the row moves with both poses' angles
-                w = -(d / TRANSFER)
+                w = -(d / S)
                 Js[-1] = problem.jacobian(
                     Js[-1],
                     np.repeat(tb, nj.size),
@@ -448,8 +466,18 @@ def _rows_jacobian(problem, res, rows, chart, allow=None):
             ta, tb, jn = order[transfers[si] - 1], order[transfers[si]], nn[jj]
             d = _in_limits(q[tb, jn], mid[jn]) - _in_limits(q[ta, jn], mid[jn])
             dd = dq[:, tb, jn] - dq[:, ta, jn]
-            J[sel] = (-(d / TRANSFER)[None] * dd).T
+            S = TRANSFER if allow is None else np.maximum(TRANSFER - allow[ta, jn] - allow[tb, jn], 1e-6)
+            J[sel] = (-(d / S)[None] * dd).T
     return J
+
+
+def _transfer_bound(allow, ta, tb, nj):
+    """The transfer rows' bound ``S`` (rad): :data:`TRANSFER`, less the joint allowances of both
+    poses of the step under a frame error (``allow`` ``(N, 6)``, :mod:`.tolerance`; cells:
+    ``cellplace.optimize.cell.FrameErrors``) as the travel rows' (``S - allow_a - allow_b``)."""
+    if allow is None:
+        return TRANSFER
+    return np.maximum(TRANSFER - allow[ta][:, nj] - allow[tb][:, nj], 1e-6)
 
 
 def motion_ok(problem, q):
@@ -502,7 +530,12 @@ def relaxed_criterion(problem, objective, x, q_ref, solver, maxiter, rec):
     through the start: SLSQP cannot step off into another basin); if its end is not one
     motion, the phase runs once more with the plain bounds (it may end in another per-pose
     optimum that is one motion) and that run is the one returned (its record counts both
-    solves' iterations and evaluations)."""
+    solves' iterations and evaluations) -- unless the ball narrowed no bound
+    (:attr:`~.phases.PhaseResult.narrowed`; trust-constr keeps the plain bounds): then the second
+    solve is the same problem from the same start, the same steps. (Skipping it also when no point
+    the solver evaluated reached the narrowed bounds was tried: mathematically the same steps, but
+    the QP's inactive bound rows change the last bits, and on hard jobs 28 and 31 of
+    benchmarks/trust.py runs then ended in other optima, 0.2-0.3 % farther: not kept.)"""
     from .phases import criterion_phase
     from .problem import exact_status
 
@@ -516,8 +549,8 @@ def relaxed_criterion(problem, objective, x, q_ref, solver, maxiter, rec):
         ph.nit, ph.nfev = ph.nit + nit, ph.nfev + nfev
         if exact[0] and motion_ok(problem, exact[3]):
             return ph, exact
-        if not ball or rec.exhausted:
-            break
+        if not ball or rec.exhausted or not ph.narrowed:
+            break  # (nothing narrowed, e.g. trust-constr: the plain solve is the same problem again)
         nit, nfev = ph.nit, ph.nfev
         if hasattr(rec, "iterates"):
             del rec.iterates[mark:]  # the caller's salvage looks along the returned phase's iterates only
