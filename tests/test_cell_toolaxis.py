@@ -381,3 +381,17 @@ def test_fd_gradients_of_an_angle_cell_agree_with_the_analytic_ones(tray):
     np.testing.assert_allclose(fd.dq, res.dq, atol=2e-5)
     np.testing.assert_allclose(fd.diag.dq, res.diag.dq, atol=2e-5)
     np.testing.assert_allclose(fd.diag.dcos_elbow, res.diag.dcos_elbow, atol=2e-5)
+
+
+def test_offaxis_cell_requested_tolerance_held_with_the_angles_held(tmp_path):
+    """A requested tolerance: designed for and verified per station with each station's angles
+    held at the reported ones (station_problem, FrameErrors); every station holds it."""
+    from cellplace.cell import optimize_cell_job
+
+    text = OFFAXIS_CELL.replace(
+        "order: [near, far]\n", "order: [near, far]\noptimize:\n  tolerance: {xyz: [1, 1, 1], abc: [0.1, 0.1, 0.1]}\n"
+    )
+    cell = _parse(text, tmp_path)
+    out = optimize_cell_job(cell)
+    assert out.feasible
+    assert all(t["requested"] is not None and t["requested"].held for t in out.tolerances)
