@@ -229,10 +229,12 @@ def _chart(problem, q, allow=None):
     return joints, transfers, narrow, c, H, spread < CHART_EPS
 
 
-def _transfer_wrist(problem, q, dq, transfers):
+def _transfer_wrist(problem, q, dq, transfers, diag=None):
     """The transfer wrist rows (see the module text): ``g`` ``(4 S,)`` ordered (step, joint q4
     then q6, end a then b) and, with ``dq`` ``(k, N, 6)``, their Jacobian ``(4 S, k)``.
-    ``transfers`` the positions in the visiting order where the next station begins."""
+    ``transfers`` the positions in the visiting order where the next station begins. With
+    ``diag`` (per-pose tool angles, ``res.diag``) also ``(pose_a, per_a, pose_b, per_b)``: each
+    row's two poses ``(4 S,)`` and its derivatives w.r.t. their own angles (:meth:`Problem.jacobian`)."""
     pairs = problem.motion
     r = problem.robot
     order = np.arange(q.shape[0]) if pairs.order is None else np.asarray(pairs.order)
@@ -261,7 +263,17 @@ def _transfer_wrist(problem, q, dq, transfers):
     dpw = (s5 * c5)[ends][None] * dth5 / P  # (k, S, 2)
     w_s, w_p = 0.5 + 0.5 * half / root, 0.5 - 0.5 * half / root  # (S, joint, end)
     J = w_s[None] * dsw[:, :, :, None] + w_p[None] * dpw[:, :, None, :]  # (k, S, joint, end)
-    return g.ravel(), J.reshape(k, -1).T
+    if diag is None:
+        return g.ravel(), J.reshape(k, -1).T
+    # each pose's own angle: the swing moves with both ends', the end's bend with its own
+    dsw_b = -(d / W) * diag.dq[tb][:, wj]  # (S, 2) w.r.t. the angle of tb (of ta: the opposite)
+    dpw_e = (s5 * c5)[ends] * (diag.dq[ends.ravel()] @ _theta_map(r)[:, 4]).reshape(ends.shape) / P  # (S, 2)
+    first = np.array([1.0, 0.0])  # end a, end b
+    per_a = w_s * (-dsw_b)[:, :, None] + w_p * (dpw_e[:, 0, None, None] * first[None, None, :])
+    per_b = w_s * dsw_b[:, :, None] + w_p * (dpw_e[:, 1, None, None] * (1.0 - first)[None, None, :])
+    rows_a = np.repeat(ta, 4)
+    rows_b = np.repeat(tb, 4)
+    return g.ravel(), J.reshape(k, -1).T, (rows_a, per_a.ravel(), rows_b, per_b.ravel())
 
 
 def continuity_rows(problem, res, derivatives=True, allow=None, rows=None, wrist_allow=None):
@@ -346,15 +358,14 @@ def continuity_rows(problem, res, derivatives=True, allow=None, rows=None, wrist
             Js[-1] = problem.jacobian(Js[-1], a, per_a, b, per_b)
 
     # transfer wrist rows: a cell's steps from one station to the next (no flip: the swing of
-    # q4 and q6 small or the wrist bent at both ends); a cell has no per-pose tool angles
+    # q4 and q6 small or the wrist bent at both ends); with per-pose tool angles both ends' columns
     if transfers.size and TRANSFER_WRIST:
-        gw, Jw = _transfer_wrist(problem, q, dq, transfers)
-        gs.append(gw)
+        out = _transfer_wrist(problem, q, dq, transfers, diag)
+        gs.append(out[0])
         if derivatives:
-            Js.append(Jw)
+            Js.append(out[1] if diag is None else problem.jacobian(out[1], *out[2]))
 
     # transfer rows: a cell's steps from one station to the next, joints of less than a turn
-    # (a cell has no per-pose tool angles: no ``diag`` here)
     if transfers.size and narrow.any():
         order = np.arange(q.shape[0]) if pairs.order is None else pairs.order
         ta, tb, nj = order[transfers - 1], order[transfers], joints[narrow]
@@ -364,6 +375,15 @@ def continuity_rows(problem, res, derivatives=True, allow=None, rows=None, wrist
         if derivatives:
             dd = dq[:, tb][:, :, nj] - dq[:, ta][:, :, nj]
             Js.append((-(d / S)[None] * dd).reshape(dq.shape[0], -1).T)
+            if diag is not None:  # a cell's per-pose tool angles: the row moves with both poses' angles
+                w = -(d / S)
+                Js[-1] = problem.jacobian(
+                    Js[-1],
+                    np.repeat(tb, nj.size),
+                    (w * diag.dq[tb][:, nj]).ravel(),
+                    np.repeat(ta, nj.size),
+                    (-w * diag.dq[ta][:, nj]).ravel(),
+                )
     g = np.concatenate(gs)
     if subset:
         return g, _rows_jacobian(problem, res, np.asarray(rows, dtype=int), chart, allow)
