@@ -992,28 +992,44 @@ class FrameErrors:
         k, pose = self._locate(rec["pose"])
         return ok, dict(rec, station=k, pose=pose)
 
-    def check(self, delta, samples=None, seed=0):
+    def check(self, delta, samples=None, seed=0, known=None, passed=None):
         """:class:`~cellplace.optimize.tolerance.ToleranceCheck` of ``|delta_i| <= Delta_i``: the
         frame at ``x``, the 64 corners of the box of errors and ``samples`` (default
         :data:`~cellplace.optimize.tolerance.VERIFY_SAMPLES`) seeded uniform samples (frames
-        that coincide checked once), all in blocks of about ``CHECK_BLOCK`` poses."""
+        that coincide checked once), all in blocks of about ``CHECK_BLOCK`` poses: when the
+        first-order model predicts every frame to pass, one block (a pass needs them all),
+        else ``FIRST_BLOCK`` frames first (the likeliest failures: a failing check stops early).
+        The verdict and the failure (the first failing frame in that order) do not depend on
+        the blocks. ``known`` a set of frames (``row.tobytes()``) already checked and passed
+        (:meth:`held`: the nominal frame, a step's corners): not checked again, still counted;
+        ``passed`` a set to which the frames that pass are added (when the check holds)."""
         from .tolerance import CHECK_BLOCK, VERIFY_SAMPLES, ToleranceCheck, _linear_slack
 
         samples = VERIFY_SAMPLES if samples is None else samples
         D = np.unique(_unit_samples(int(samples), int(seed)) * np.asarray(delta, dtype=float), axis=0)
+        predicted = None
         if D.shape[0] > 1:  # likeliest failure first (the first-order model): a failing check stops early
-            D = D[np.argsort(_linear_slack(self._plain, self.model(), D), kind="stable")]
+            slack = _linear_slack(self._plain, self.model(), D)
+            order = np.argsort(slack, kind="stable")
+            D, predicted = D[order], bool(slack.min() > 0)
         D = np.vstack([np.zeros(6), D])
+        n_frames = int(D.shape[0])
+        todo = D
+        if known:
+            todo = D[[row.tobytes() not in known for row in D]]
         per = max(1, CHECK_BLOCK // max(self.problem.n_poses, 1))
+        first = per if predicted else FIRST_BLOCK
         a = 0
-        for b in [min(FIRST_BLOCK, D.shape[0]), *range(FIRST_BLOCK + per, D.shape[0] + per, per)]:
+        for b in [min(first, todo.shape[0]), *range(first + per, todo.shape[0] + per, per)]:
             if b <= a:
                 continue
-            ok, failure = self.frames_ok(D[a:b])
+            ok, failure = self.frames_ok(todo[a:b])
             if failure is not None:
-                return ToleranceCheck(False, int(D.shape[0]), failure)
+                return ToleranceCheck(False, n_frames, failure)
             a = b
-        return ToleranceCheck(True, int(D.shape[0]), None)
+        if passed is not None:
+            passed.update(row.tobytes() for row in todo)
+        return ToleranceCheck(True, n_frames, None)
 
     def model(self):
         """The :meth:`sensitivity` at ``x`` (cached): it orders the frames of a check."""
@@ -1050,11 +1066,18 @@ class FrameErrors:
         if not c0.held:
             return HeldTolerance(0.0, 0.0, c0.failure, checks, ratio, n_frames)
         model = self.model()
+        nominal = np.zeros(6).tobytes()
+        corners_passed = {}  # t -> the frames of the corners-only check at t (it held)
 
-        def at(t, n):
+        def at(t, n):  # every frame checked once: the nominal one and a step's corners not again
             nonlocal checks
             checks += 1
-            return self.check(uniform_delta(t, ratio), n, seed)
+            known = {nominal, *corners_passed.get(t, ())}
+            passed = set() if n == 0 else None
+            c = self.check(uniform_delta(t, ratio), n, seed, known=known, passed=passed)
+            if c.held and passed is not None:
+                corners_passed[t] = passed
+            return c
 
         def down(hi, fail, n):  # from a failing hi down by /1.5 until one holds: (lo, hi, fail)
             while hi > resolution:
