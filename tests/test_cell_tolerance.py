@@ -176,6 +176,56 @@ def test_frame_check_agrees_with_cellplace_check_of_the_moved_frames(station):
         assert check_cell(cell, base, frames, out.configurations).feasible == bool(verdict)
 
 
+def _slow_check(fe, delta, samples=None, seed=0, known=None, passed=None):
+    """The reference of ``FrameErrors.check``: every frame (the nominal one, the corners and the
+    samples, likeliest failure first) in one ``frames_ok`` call, none skipped."""
+    from cellplace.optimize.tolerance import VERIFY_SAMPLES, ToleranceCheck, _linear_slack
+
+    n = VERIFY_SAMPLES if samples is None else samples
+    D = np.unique(unit_samples(n, seed) * np.asarray(delta, dtype=float), axis=0)
+    if D.shape[0] > 1:
+        D = D[np.argsort(_linear_slack(fe._plain, fe.model(), D), kind="stable")]
+    D = np.vstack([np.zeros(6), D])
+    ok, failure = fe.frames_ok(D)
+    return ToleranceCheck(bool(ok.all()), int(D.shape[0]), failure)
+
+
+def _same_failure(a, b):
+    if a is None or b is None:
+        return a is None and b is None
+    return a.keys() == b.keys() and all(np.array_equal(a[k], b[k]) for k in a)
+
+
+@pytest.mark.parametrize("job", ["cell-3-stations.yaml", "cell-2-stations-fixed-base.yaml"])
+def test_fast_held_and_check_match_the_slow_path(job, monkeypatch):
+    """The blocks of ``check`` (one when the model predicts a pass) and the frames ``held`` does
+    not check again (the nominal one, a step's corners) change no result: per station and for
+    the base the held figure, beyond, the first failure and the checks are those of the slow
+    path (every frame of every step checked in one call); and seeded checks around the held
+    figure (some holding, some not) give the slow path's verdict and failure."""
+    cell = load_cell(ROOT / "jobs" / job)
+    out = optimize_cell_job(cell, tolerance=False)
+    problem, x = _at(cell, out)
+    rng = np.random.default_rng(3)
+    fast, verdicts = [], set()
+    for station in [*range(len(cell.stations)), None]:
+        fe = FrameErrors(problem, x, station)
+        h = fe.held()
+        fast.append(h)
+        for scale in rng.uniform(0.5, 2.0, 4):  # around the held figure: both verdicts
+            d = uniform_delta(max(h.held, 1e-6) * scale) * rng.uniform(0.5, 1.0, 6)
+            for n in (0, REPORT_SAMPLES):
+                c, ref = fe.check(d, n), _slow_check(fe, d, n)
+                assert (c.held, c.n_frames) == (ref.held, ref.n_frames) and _same_failure(c.failure, ref.failure)
+                verdicts.add(c.held)
+    assert verdicts == {True, False}
+    monkeypatch.setattr(FrameErrors, "check", _slow_check)
+    for station, h in zip([*range(len(cell.stations)), None], fast, strict=True):
+        ref = FrameErrors(problem, x, station).held()
+        assert (h.held, h.beyond, h.checks, h.n_frames) == (ref.held, ref.beyond, ref.checks, ref.n_frames)
+        assert _same_failure(h.failure, ref.failure)
+
+
 def test_held_base_tolerance_is_the_bisection_boundary_and_names_the_failure():
     cell = load_cell(ROOT / "jobs" / "cell-3-stations.yaml")
     out = optimize_cell_job(cell)
