@@ -917,6 +917,7 @@ class FrameErrors:
         self._plain = SimpleNamespace(robot=problem.robot, min_margin=problem.min_margin, reach_margin=0.0)
         self._plain.min_elbow = self._plain.min_wrist = 0.0
         self._model = None
+        self._last_failure = None  # the unit sample of the last failing check's failure (blocks only)
 
     @property
     def name(self):
@@ -996,39 +997,48 @@ class FrameErrors:
         """:class:`~cellplace.optimize.tolerance.ToleranceCheck` of ``|delta_i| <= Delta_i``: the
         frame at ``x``, the 64 corners of the box of errors and ``samples`` (default
         :data:`~cellplace.optimize.tolerance.VERIFY_SAMPLES`) seeded uniform samples (frames
-        that coincide checked once), all in blocks of about ``CHECK_BLOCK`` poses: when the
-        first-order model predicts every frame to pass, one block (a pass needs them all),
-        else ``FIRST_BLOCK`` frames first (the likeliest failures: a failing check stops early).
-        The verdict and the failure (the first failing frame in that order) do not depend on
-        the blocks. ``known`` a set of frames (``row.tobytes()``) already checked and passed
-        (:meth:`held`: the nominal frame, a step's corners): not checked again, still counted;
-        ``passed`` a set to which the frames that pass are added (when the check holds)."""
+        that coincide checked once), likeliest failure first (the first-order model), in blocks
+        of about ``CHECK_BLOCK`` poses: when the model predicts every frame to pass, one block
+        (a pass needs them all), else ``FIRST_BLOCK`` frames first (a failing check stops
+        early); the first block ends sooner at the frame of the same sample as the last check's
+        failure (the bisection's next step often fails there too). The verdict and the failure
+        (the first failing frame in that order) do not depend on the blocks. ``known`` ``(K, 6)`` frames already checked and passed (:meth:`held`: the
+        nominal frame, a step's corners): not checked again, still counted; ``passed`` a list
+        to which the checked frames are appended (when the check holds)."""
         from .tolerance import CHECK_BLOCK, VERIFY_SAMPLES, ToleranceCheck, _linear_slack
 
         samples = VERIFY_SAMPLES if samples is None else samples
-        D = np.unique(_unit_samples(int(samples), int(seed)) * np.asarray(delta, dtype=float), axis=0)
+        U = _unit_samples(int(samples), int(seed))
+        D, src = np.unique(U * np.asarray(delta, dtype=float), axis=0, return_index=True)
         predicted = None
         if D.shape[0] > 1:  # likeliest failure first (the first-order model): a failing check stops early
             slack = _linear_slack(self._plain, self.model(), D)
             order = np.argsort(slack, kind="stable")
-            D, predicted = D[order], bool(slack.min() > 0)
+            D, src, predicted = D[order], src[order], bool(slack.min() > 0)
         D = np.vstack([np.zeros(6), D])
+        units = np.vstack([np.full((1, 6), np.nan), U[src]])  # each frame's unit sample (none: the nominal)
         n_frames = int(D.shape[0])
         todo = D
-        if known:
-            todo = D[[row.tobytes() not in known for row in D]]
+        if known is not None and len(known):
+            keep = ~(D[:, None, :] == np.asarray(known)[None]).all(axis=2).any(axis=1)
+            todo, units = D[keep], units[keep]
         per = max(1, CHECK_BLOCK // max(self.problem.n_poses, 1))
         first = per if predicted else FIRST_BLOCK
+        if self._last_failure is not None:  # the sample that failed last: likely the first failure again
+            k = np.flatnonzero((units == self._last_failure).all(axis=1))
+            if k.size:
+                first = min(first, int(k[0]) + 1)
         a = 0
         for b in [min(first, todo.shape[0]), *range(first + per, todo.shape[0] + per, per)]:
             if b <= a:
                 continue
             ok, failure = self.frames_ok(todo[a:b])
             if failure is not None:
+                self._last_failure = units[a + int(np.argmin(ok))]
                 return ToleranceCheck(False, n_frames, failure)
             a = b
         if passed is not None:
-            passed.update(row.tobytes() for row in todo)
+            passed.append(todo)
         return ToleranceCheck(True, n_frames, None)
 
     def model(self):
@@ -1066,14 +1076,14 @@ class FrameErrors:
         if not c0.held:
             return HeldTolerance(0.0, 0.0, c0.failure, checks, ratio, n_frames)
         model = self.model()
-        nominal = np.zeros(6).tobytes()
+        nominal = np.zeros((1, 6))
         corners_passed = {}  # t -> the frames of the corners-only check at t (it held)
 
         def at(t, n):  # every frame checked once: the nominal one and a step's corners not again
             nonlocal checks
             checks += 1
-            known = {nominal, *corners_passed.get(t, ())}
-            passed = set() if n == 0 else None
+            known = np.vstack([nominal, *corners_passed.get(t, ())])
+            passed = [] if n == 0 else None
             c = self.check(uniform_delta(t, ratio), n, seed, known=known, passed=passed)
             if c.held and passed is not None:
                 corners_passed[t] = passed
