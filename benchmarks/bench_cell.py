@@ -11,7 +11,10 @@ can only be >= the nearest base-only placement.
 
 Target (issue 11): optimize <= 0.2 s on one core. Each timed row gives the wall time and the
 process's CPU time (``time.process_time``: on a shared, loaded machine the wall time grows
-with the load, the CPU time much less; on a quiet machine they agree). ``other cells`` runs
+with the load, the CPU time much less; on a quiet machine they agree). ``tol. report`` times
+the tolerance report of the result alone (per station and the robot base: the held figures'
+bisections, the whole cell's motion re-checked at every frame), part of the optimize row's
+CPU time. ``other cells`` runs
 the two other bundled cells once each (``--no-others`` skips them): the distance, the
 worst margin, the runs made and the starts dropped as joined to the run from the start
 frames (cellplace.optimize.cellsearch.joined_to), and for ``configuration: auto`` the
@@ -52,6 +55,24 @@ def run_optimize(cell, repeats, search=None, tolerance=True):
     verified = check_cell(cell, out.base2world, out.station2world).feasible
     run_optimize.cpu = min(cpus)  # the best CPU time of the last call (printed beside the wall time)
     return out, verified, min(times), statistics.median(times)
+
+
+def run_report(cell, out, repeats):
+    """The tolerance report of ``out``'s frames alone: the best CPU time (s) of
+    ``station_tolerances`` and of ``base_tolerance`` (each held figure bisected with the
+    whole cell's motion re-checked at every frame)."""
+    from cellplace.cell import base_tolerance, station_tolerances
+
+    frames = (cell, out.base2world, out.station2world, out.configurations)
+    best = []
+    for f in (station_tolerances, base_tolerance):
+        cpus = []
+        for _ in range(repeats):
+            c0 = time.process_time()
+            f(*frames)
+            cpus.append(time.process_time() - c0)
+        best.append(min(cpus))
+    return tuple(best)
 
 
 def run_sampling(cell, problem, goal, budget, seed, batch=2000):
@@ -121,6 +142,11 @@ def main():
         f"no tol.    : best {g_best * 1e3:7.1f} ms (CPU {g_cpu * 1e3:.1f}) with the global stage, {l_best * 1e3:7.1f} "
         f"ms (CPU {l_cpu * 1e3:.1f}) local only ({g_best / l_best:.1f}x), without the per-station tolerance report "
         f"(both rows above include it)"
+    )
+    st_cpu, base_cpu = run_report(cell, out, args.repeats)
+    print(
+        f"tol. report: CPU {st_cpu * 1e3:7.1f} ms per-station (station_tolerances), {base_cpu * 1e3:7.1f} ms robot "
+        f"base (base_tolerance), best of {args.repeats}: {(st_cpu + base_cpu) / cpu:.0%} of optimize's CPU above"
     )
     if not args.no_others:
         for name in OTHERS:
