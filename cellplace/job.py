@@ -535,10 +535,12 @@ def read_optimize(f, length=MM, angle=DEG):
         xyz = tf_["xyz"].vector(3, minimum=0) if tf_.has("xyz") else np.zeros(3)
         abc = tf_["abc"].vector(3, minimum=0) if tf_.has("abc") else np.zeros(3)
         if np.any(np.asarray(abc) >= 10):
-            raise tf_["abc"].error(f"expected angle tolerances (deg) >= 0 and < 10, got {list(np.asarray(abc, float))}")
+            raise tf_["abc"].error(
+                f"expected angle tolerances (deg) >= 0 and < 10, got {np.asarray(abc, float).tolist()}"
+            )
         if np.any(np.asarray(xyz) >= 100):
             raise tf_["xyz"].error(
-                f"expected length tolerances (mm) >= 0 and < 100, got {list(np.asarray(xyz, float))}"
+                f"expected length tolerances (mm) >= 0 and < 100, got {np.asarray(xyz, float).tolist()}"
             )
         tolerance = np.concatenate([np.asarray(xyz, float) * MM, np.asarray(abc, float) * DEG])
     reach_margin = f.get("reach_margin", 0).number(minimum=0) * MM

@@ -124,6 +124,21 @@ def test_bad_base_tolerance_names_the_key(old, new, key, message):
     assert err.value.key.startswith(key) and message in err.value.message
 
 
+@pytest.mark.parametrize(
+    "old, new, key, got",
+    [
+        ("xyz: [2, 2, 2], abc", "xyz: [200, 2, 2], abc", "base.tolerance.xyz", "got [200.0, 2.0, 2.0]"),
+        ("abc: [0.2, 0.2, 0.2]}", "abc: [12, 0, 0]}", "base.tolerance.abc", "got [12.0, 0.0, 0.0]"),
+    ],
+)
+def test_a_too_large_base_tolerance_quotes_the_values_as_written(old, new, key, got):
+    # the values as plain numbers, not numpy's repr (np.float64(200.0))
+    with pytest.raises(InputError) as err:
+        _cell(AGV.replace(old, new))
+    assert err.value.key == key and err.value.message.endswith(got)
+    assert "np." not in err.value.message
+
+
 # -- the derivatives and the check ------------------------------------------------------
 
 
