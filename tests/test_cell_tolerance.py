@@ -372,6 +372,15 @@ def test_base_tolerance_not_held_makes_the_cell_not_feasible():
     assert rec["held"].held < 1e-3 and not rec["requested"].held
     assert rec["requested"].failure["station"] in (0, 1) and rec["requested"].failure["what"] == "motion"
     assert all(checked.verified) and checked.continuous and not checked.tolerance_held and not checked.feasible
+    # the verdict says why: every pose feasible, one motion, but the base's tolerance not held
+    from types import SimpleNamespace
+
+    from cellplace.documents import cell_verdict_text
+
+    out = SimpleNamespace(result=SimpleNamespace(starts=1), base2world=cell.base2world)
+    text = cell_verdict_text(out, checked)
+    assert text.startswith("no feasible frame found from 1 start;") and "with 0 poses failing" in text
+    assert text.endswith("; requested tolerance NOT held: robot base")
 
 
 # -- outputs ------------------------------------------------------------------------------
