@@ -504,3 +504,25 @@ def test_optimiser_now_finds_one_motion_across_a_transfer_flip(monkeypatch):
     assert not old.feasible and not check_result(cell, old).continuous
     old_search = optimize_cell_job(cell, tolerance=False)
     assert old_search.feasible and old_search.result.distance > near
+
+
+def test_tolerant_chart_rows_take_each_pose_allowance_in_the_visiting_order():
+    """With a tolerance the chart row of the i-th pose of the visiting order is ``H - a`` less
+    that pose's own joint allowance: an allowance on one stacked pose moves the chart rows of
+    its place in the interleaved sequence only (it used to move the row of the sequence's
+    position with the same stacked index: another station's pose)."""
+    cell = _three("[{interleave: [input, output]}, fixture]")
+    problem = cell_problem(cell)
+    order = problem.motion.order
+    assert order is not None and not np.array_equal(order, np.arange(order.size))
+    res = problem.evaluate(problem.start(), derivatives=False)[0]
+    n = problem.n_poses
+    plain = continuity_rows(problem, res, derivatives=False, allow=np.zeros((n, 6)))[0]
+    pose = int(order[2])  # output's first pose, visited third, stacked at 6
+    assert pose != 2
+    allow = np.zeros((n, 6))
+    allow[pose] = 0.01
+    g = continuity_rows(problem, res, derivatives=False, allow=allow)[0]
+    nj = int((problem.robot.upper - problem.robot.lower <= 2 * np.pi + 1e-9).sum())
+    changed = np.flatnonzero(np.any(g[: n * nj].reshape(n, nj) != plain[: n * nj].reshape(n, nj), axis=1))
+    assert changed.tolist() == [2]

@@ -225,7 +225,7 @@ def _chart(problem, q, allow=None):
     else:
         c, spread = ql, np.zeros(len(joints))
     if allow is not None:
-        H = np.maximum(H - allow[:, joints], 1e-6)  # (N, J)
+        H = np.maximum(H - allow[seq][:, joints], 1e-6)  # (N, J), in the visiting order as c
     return joints, transfers, narrow, c, H, spread < CHART_EPS
 
 
