@@ -70,7 +70,7 @@ def with_q6(flag, fn):
 
 @pytest.fixture(autouse=True)
 def q6_rows_on(monkeypatch):
-    """The q6 rows on (``WRIST_Q6``, the default; set here so a changed default cannot hide them)."""
+    """The q6 rows on (``WRIST_Q6`` is off by default: docs/search-and-continuity.md)."""
     monkeypatch.setattr(oc, "WRIST_Q6", True)
 
 

@@ -26,7 +26,7 @@ pose set is continuous (all rad, >= 0 is feasible):
   positive floor (it was sin^2 2 deg) also forbids a wrist that merely passes near the
   straight position without turning -- the check accepts that, and the nearest continuous
   frame of a top-down job often has one (the M-20iA pallet behind the robot: q5 = 0.03 deg).
-  With :data:`WRIST_Q6` (on by default, see there) a second row per pair does the same for q6 with its bend vector
+  With :data:`WRIST_Q6` (off by default, see there) a second row per pair does the same for q6 with its bend vector
   ``v = sin theta5 (cos theta6, sin theta6)`` (axis 4 seen along axis 6, as smooth): the check's
   flip is q4 *or* q6 swinging more than 90 deg, and near the straight wrist the two swing by
   nearly opposite amounts (their sum is the tool's roll), so where q4's row is active q6 may
@@ -107,12 +107,13 @@ FLIP_EPS = 0.005
 #: compare the two in tests and measurements)
 TRANSFER_WRIST = True
 #: whether the close pairs' wrist rows bound q6's swing too (a second row per pair, of q6's bend
-#: vector; False: q4's only, as before). On: the check calls a flip of q4 OR q6, and with q4's rows
-#: only the wall job of tests/test_wrist_q6.py ends "no feasible frame found" (its optimum flips
-#: q6) though a one-motion frame 8.0 mm from C0 exists. Cost: on the first 40 hard jobs of
-#: benchmarks/trust.py (--continuity) 38 identical, job 31 in another optimum 1.7 % farther
-#: (1315.5 -> 1337.8 mm; the old optimum satisfies the q6 rows, the solver's path differs)
-WRIST_Q6 = True
+#: vector; False: q4's only). Off by default: with q4's rows only the wall job of
+#: tests/test_wrist_q6.py ends "no feasible frame found" (its optimum flips q6) though a one-motion
+#: frame 8.0 mm from C0 exists, but on the rows cost 8-80 % more time on the bundled jobs for the
+#: same answers (grid 1.03 -> 1.11 s, pallet-behind 0.57 -> 0.71 s, tray 0.38 -> 0.56 s, the
+#: 3,000-pose box 4.9 -> 8.9 s CPU), and trust job 31 ended 1.7 % farther (1315.5 -> 1337.8 mm).
+#: The exact check catches a q6 flip either way. Next: add them only when it finds one.
+WRIST_Q6 = False
 #: the wrist rows' floor of ``u_a . u_b`` (0: q4 turns by at most 90 deg across a close pair)
 KAPPA = ct.WRIST_FLOOR
 #: the wrist rows are divided by this (sin^2 of 10 deg), so that they are of order one near the floor
