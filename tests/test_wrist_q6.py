@@ -16,6 +16,7 @@ import dataclasses
 
 import numpy as np
 import pytest
+from test_tolerance_wrist import WALL
 
 from cellplace import continuity as ct
 from cellplace.check import check
@@ -31,32 +32,16 @@ from cellplace.virtual import solve_branch
 #: higher: the wrist is straight beside the row between positions 2 and 3, where at C0 q4 and
 #: q6 swing by about 168 deg (a flip); the nearest frame where q4 swings by 90 deg has q6
 #: swinging by 92.2 deg
-Q6_WALL = """\
-name: wrist-q6-wall
-robot: kuka-kr6-r700-sixx
-tool:
-  xyz: [0, 0, 100]
-  abc: [0, 0, 0]
-box:
-  layout: grid
-  counts: [1, 6]
-  spacing: [30, 30]
-tcp2slot:
-  abc: [0, 0, 0]
-configuration: front-up-noflip
-frame:
-  xyz: [619.6, -75.0, 351.8]
-  abc: [180, 50, 180]
-optimize:
-  variables: [x, y, z]
-  search: {starts: 0}
-"""
+_TOL_KEY = WALL[WALL.index("  tolerance:\n") :]
+Q6_WALL = (
+    WALL.replace(_TOL_KEY, "")
+    .replace("name: wrist-wall", "name: wrist-q6-wall")
+    .replace("configuration: front-up-flip", "configuration: front-up-noflip")
+    .replace("xyz: [619.6, -75.0, 345.8]", "xyz: [619.6, -75.0, 351.8]")
+)
+assert Q6_WALL != WALL and "tolerance" not in Q6_WALL
 
-TOLERANCE = """\
-  tolerance:
-    xyz: [1, 1, 1]
-    abc: [0.1, 0.1, 0.1]
-"""
+TOLERANCE = _TOL_KEY
 
 
 def with_q6(flag, fn):

@@ -616,10 +616,11 @@ class CellProblem(Problem):
         )
 
     # -- variants (configuration auto) -------------------------------------------------------
-    def _rebuilt(self, specs, limits, continuity=None, visit=None):
+    def _rebuilt(self, specs, limits, continuity=None, visit=None, base_args=None):
         """The cell with ``specs`` and ``limits`` (its motion as this one's: same stations and
-        visit, unless ``continuity`` / ``visit`` are given)."""
-        p0, free, bounds = self._base_args
+        visit, unless ``continuity`` / ``visit`` are given); ``base_args`` ``(p0, free, bounds)``
+        of the base, default this one's."""
+        p0, free, bounds = self._base_args if base_args is None else base_args
         continuity = self.continuity if continuity is None else continuity
         same = visit is None and len(specs) == len(self.stations)
         visit = self.visit if same else visit
@@ -1045,25 +1046,7 @@ def fixed_problem(problem, base2world, station2world):
         dataclasses.replace(st, p0=_p6(S), free=(), bounds=None, parent=None)
         for st, S in zip(problem.stations, station2world)
     ]
-    return CellProblem(
-        problem.robot,
-        problem.tool,
-        _p6(base2world),
-        (),
-        np.zeros((0, 2)),
-        specs,
-        angle_scale=problem.angle_scale,
-        min_margin=problem.min_margin,
-        smoothing=problem.smoothing,
-        gradients=problem.gradients,
-        fd_step=problem.fd_step,
-        limits=problem.limits,
-        tolerance=problem.station_tolerance,
-        continuity=problem.continuity,
-        visit=problem.visit,
-        base_tolerance=problem.base_tolerance,
-        groups=problem.groups,
-    )
+    return problem._rebuilt(specs, problem.limits, base_args=(_p6(base2world), (), np.zeros((0, 2))))
 
 
 class FrameErrors:
