@@ -45,6 +45,7 @@ from .. import search as gs
 from ..job import SearchSpec
 from . import result as rs
 from .ballproof import BALL_GAP, nothing_within
+from .continuity import relaxed_memo
 from .core import optimize
 from .problem import Problem
 from .threads import one_blas_thread
@@ -314,7 +315,9 @@ def optimize_global(
     the record after the others, each with ``wide_from`` (the run whose end it started from) and
     ``travel``.
     """
-    with one_blas_thread():  # the global stage too: every result-deciding step on one BLAS thread
+    # the global stage too: every result-deciding step on one BLAS thread; the runs' per-pose phases
+    # kept for the wide pass, which replays one it would solve again (continuity.relaxed_memo)
+    with one_blas_thread(), relaxed_memo():
         result = _optimize_global(
             problem, solver, objective, maxiter, progress, budget, labels, max_seconds, wide_travel
         )
