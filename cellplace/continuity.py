@@ -89,6 +89,28 @@ def _wrapped(x):
     return -(np.remainder(-np.asarray(x, dtype=float) + np.pi, 2 * np.pi) - np.pi)
 
 
+def _wrap_own(x):
+    """:func:`_wrapped` of ``x``, a float array of the caller's own, in place (the same operations,
+    the same bits; no temporaries). Returns ``x``."""
+    np.negative(x, out=x)
+    x += np.pi
+    np.remainder(x, 2 * np.pi, out=x)
+    x -= np.pi
+    np.negative(x, out=x)
+    return x
+
+
+def _beyond(x, mid, h):
+    """``max(|x - mid| - h, 0)^2`` in place in ``x`` (an array of the caller's own; the same bits as
+    the plain expression). Returns ``x``."""
+    x -= mid
+    np.abs(x, out=x)
+    x -= h
+    np.maximum(x, 0.0, out=x)
+    x *= x
+    return x
+
+
 def _nearest_middle(q, lower, upper):
     mid = 0.5 * (lower + upper)
     return q - (2 * np.pi) * np.floor((q - mid + np.pi) * (0.5 / np.pi))
@@ -478,24 +500,38 @@ def motion_penalty(q, theta, lower, upper, margins, close, travel=SMOOTH_TRAVEL)
     H = 0.5 * (upper - lower) - np.asarray(margins, dtype=float).reshape(6)
     joints = np.flatnonzero(upper - lower < 4 * np.pi)
     parts = []
+    # (in place on arrays of its own, M x N x J and M x E x 6: the same operations in the same
+    # order as the plain expressions, the same bits, without their temporaries)
     if joints.size:
         ql = np.ascontiguousarray(q[:, :, joints])  # contiguous: the sums' order is the memory order
-        steps = _wrapped(np.diff(ql, axis=1))
-        c = ql[:, :1] + np.concatenate([np.zeros((m, 1, joints.size)), np.cumsum(steps, axis=1)], axis=1)
+        mj, hj = mid[joints], H[joints]
+        steps = _wrap_own(np.diff(ql, axis=1))
+        c = np.empty_like(ql)  # the first pose, then the cumulative short-way steps
+        c[:, 0] = 0.0
+        np.cumsum(steps, axis=1, out=c[:, 1:])
+        c += ql[:, :1]
         centre = 0.5 * (c.max(axis=1) + c.min(axis=1))  # (M, J)
-        c -= (2 * np.pi * np.round((centre - mid[joints]) / (2 * np.pi)))[:, None]
-        vc = np.maximum(np.abs(c - mid[joints]) - H[joints], 0.0)
-        d = np.remainder(ql - mid[joints] + np.pi, 2 * np.pi) - np.pi
-        vd = np.maximum(np.abs(d) - H[joints], 0.0)
-        parts.append(np.sum(np.maximum(vc * vc - vd * vd, 0.0), axis=-1))  # (M, N)
+        c -= (2 * np.pi * np.round((centre - mj) / (2 * np.pi)))[:, None]
+        vc = _beyond(c, mj, hj)
+        ql -= mj  # d, the per-pose wrapped distance from the middle
+        ql += np.pi
+        np.remainder(ql, 2 * np.pi, out=ql)
+        ql -= np.pi
+        vd = _beyond(ql, 0.0, hj)
+        vc -= vd  # vc^2 - vd^2
+        np.maximum(vc, 0.0, out=vc)
+        parts.append(np.sum(vc, axis=-1))  # (M, N)
     close = np.asarray(close, dtype=int).reshape(-1, 2)
     if close.shape[0]:
         a, b = close[:, 0], close[:, 1]
         # fancy indexing along the pose axis leaves the pair axis outermost in memory: copied
         # contiguous, so that each candidate's sums run in the same order whatever M
-        delta = np.abs(_wrapped(np.ascontiguousarray(q[:, b] - q[:, a])))  # (M, E, 6)
-        over = np.maximum(delta - travel, 0.0)
-        pair = np.sum(over * over, axis=-1)  # (M, E)
+        over = _wrap_own(np.ascontiguousarray(q[:, b] - q[:, a]))  # (M, E, 6)
+        np.abs(over, out=over)  # delta, the short-way move
+        over -= travel
+        np.maximum(over, 0.0, out=over)
+        over *= over
+        pair = np.sum(over, axis=-1)  # (M, E)
         theta = np.asarray(theta, dtype=float)
         s5 = np.sin(theta[..., 4])
         ux, uy = s5 * np.cos(theta[..., 3]), s5 * np.sin(theta[..., 3])
