@@ -16,7 +16,9 @@
 3. one motion and ``nearest`` (the global stage ran): the **wide pass** -- from the ends of the
    best two distinct feasible runs whose objective's phase did not converge or whose travel rows
    are active, the local method once more with the travel rows at :data:`WIDE_TRAVEL` (75 deg
-   instead of 60; :func:`wide_problem`, a per-problem bound); its runs join the others;
+   instead of 60; :func:`wide_problem`, a per-problem bound); its runs join the others (a
+   re-solve from a run's phase-1 frame replays that run's per-pose phase instead of solving it
+   again: :func:`cellplace.optimize.continuity.relaxed_memo`, the same bits);
 4. the best verified result by :func:`rank`: feasible first, then the objective (distance
    to C0 for ``nearest``, else the larger criterion), then the larger worst margin, then
    the earlier start; among results without a feasible frame the fewest failing poses;
