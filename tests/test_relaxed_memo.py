@@ -140,8 +140,10 @@ def test_a_stopped_phase_is_not_kept(paper, monkeypatch):
 
 
 def test_grid_job_the_same_with_and_without_the_memo(monkeypatch):
-    """The job whose wide run starts from run 2's phase-1 frame: replayed, the same record."""
+    """The job whose wide run starts from run 2's phase-1 frame: replayed, the same record. (Its best
+    end is free, so the wide pass runs only with the gate off: multistart.WIDE_ONLY_IF_BEST_BOUND.)"""
     job = load_job(ROOT / "jobs" / "grid-20x20-kr6-front.yaml")
+    monkeypatch.setattr(ms, "WIDE_ONLY_IF_BEST_BOUND", False)
     solved = _counting(monkeypatch)
     with_memo = optimize_job(job, report_tolerance=False)
     n_memo = len(solved)

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import patched
 from test_optimize_continuity import central_rows
 
 from cellplace import continuity as ct
@@ -16,6 +17,7 @@ from cellplace import search as gs
 from cellplace.check import check
 from cellplace.documents import search_record
 from cellplace.job import load_job
+from cellplace.optimize import multistart as ms
 from cellplace.optimize import optimize, optimize_global, optimize_job, problem_from_job
 from cellplace.optimize import result as rs
 from cellplace.optimize.continuity import TRAVEL, continuity_rows
@@ -161,12 +163,13 @@ def test_wide_pass_finds_a_nearer_one_motion_frame():
 
 def test_wide_pass_keeps_the_nearer_result():
     """The bundled staircase (Puma 560, 5 poses): its second-best run's end (a salvaged frame) is
-    re-solved by the wide pass and ends feasible but farther (1452.4 mm against the usual runs'
-    1314.5 mm): the answer is the usual runs' one, the same bits. (On the trust benchmark the whole
-    search at 75 deg took job 31 from 1315.5 to 1451.2 mm; re-solving kept the nearer one.)"""
+    re-solved by the wide pass (with the gate off: its best end is free, WIDE_ONLY_IF_BEST_BOUND)
+    and ends feasible but farther (1452.4 mm against the usual runs' 1314.5 mm): the answer is the
+    usual runs' one, the same bits. (On the trust benchmark the whole search at 75 deg took job 31
+    from 1315.5 to 1451.2 mm; re-solving kept the nearer one.)"""
     job = load_job(ROOT / "jobs" / "staircase-puma560.yaml")
     plain = _global(job, wide_travel=None)
-    r = _global(job)
+    r = patched(ms, {"WIDE_ONLY_IF_BEST_BOUND": False}, lambda: _global(job))
     wide = [w for w in r.search["runs"] if "wide_from" in w]
     assert wide and all(w["feasible"] for w in wide)
     assert all(w["distance"] > plain.distance + 1e-3 for w in wide)
@@ -188,3 +191,37 @@ def test_wide_problem_keeps_its_bound_when_wrist_rows_come_on(tray):
     assert on75.motion.wrist_q6 and on75.motion.open_wrist
     assert with_wrist_rows(problem, q6=True, open=True) is on60 and on60.motion.travel == TRAVEL
     assert wide_problem(on60).motion.wrist_q6  # and the other way round: the wide copy keeps the rows on
+
+
+def test_no_wide_pass_when_the_best_end_is_free():
+    """The gate (WIDE_ONLY_IF_BEST_BOUND): the staircase's best end (run 2, 1314.5 mm) is converged
+    with its travel rows inactive, a local optimum with the wide rows too, so the farther salvaged end
+    (run 1) is not re-solved: no wide run, the same frame as with the gate off (whose wide run,
+    1452.4 mm, is not chosen)."""
+    job = load_job(ROOT / "jobs" / "staircase-puma560.yaml")
+    problem = problem_from_job(job)
+    r = _global(job)
+    assert not any("wide_from" in w for w in r.search["runs"])
+    best = r.search["runs"][r.search["chosen"]]
+    assert best["status"] == rs.CONVERGED and travel_used(problem, r.x) < TRAVEL - WIDE_ACTIVE
+    off = patched(ms, {"WIDE_ONLY_IF_BEST_BOUND": False}, lambda: _global(job))
+    assert [w["wide_from"] for w in off.search["runs"] if "wide_from" in w] == [1]
+    assert np.array_equal(off.x, r.x) and off.search["chosen"] == r.search["chosen"]
+    untimed = [[{k: v for k, v in w.items() if k != "seconds"} for w in x.search["runs"]] for x in (off, r)]
+    assert untimed[0][: len(untimed[1])] == untimed[1]  # the same runs before it
+
+
+def test_wide_pass_still_re_solves_a_farther_end_when_the_best_end_binds():
+    """A run the gate must not cut: hard job 31 (KR 6 R700 sixx, six free), whose best end (1315.5 mm)
+    has its travel rows at the bound, so both ends are re-solved, and the one from the farther end
+    (the third start's) wins, 1260.9 mm."""
+    job = _hard_job(31)
+    r = optimize_job(job, report_tolerance=False)
+    runs = r.search["runs"]
+    chosen = runs[r.search["chosen"]]
+    assert r.feasible and "wide_from" in chosen
+    plain = [w for w in runs if "wide_from" not in w and w["feasible"]]
+    best = min(plain, key=lambda w: w["distance"])
+    assert chosen["wide_from"] != best["start"]  # from the farther end
+    assert chosen["distance"] < best["distance"] - 0.01  # 1315.5 -> 1260.9 mm
+    assert sorted(w["wide_from"] for w in runs if "wide_from" in w) == sorted([best["start"], chosen["wide_from"]])

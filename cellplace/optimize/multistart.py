@@ -80,6 +80,12 @@ WIDE_RUNS = 2
 WIDE_ACTIVE = 0.5 * ct.DEG
 #: two runs' ends closer than this (weighted, m; 0.1 mm) are the same end, one basin (one re-solve)
 SAME_END = 1e-4
+#: the wide pass re-solves nothing when the best end is converged with inactive travel rows (a local
+#: optimum of the wide problem too), farther ends included: they were re-solved as a second chance
+#: where the rows bind on the best answer (trust jobs 28 and 31 gain from their second end that way,
+#: their best end bound too); on the grid and staircase jobs the best end is free and the farther
+#: end's re-solve (1731.4 and 1452.4 mm against 981.3 and 1314.5) was never chosen
+WIDE_ONLY_IF_BEST_BOUND = True
 
 
 def rank(result):
@@ -194,7 +200,8 @@ def wide_candidates(problem, runs, travel=WIDE_TRAVEL):
     ends (closer than :data:`SAME_END`: one), the best :data:`WIDE_RUNS` by :func:`rank`, each
     only if its objective's phase did not converge or its travel rows are active
     (:func:`travel_used` within :data:`WIDE_ACTIVE` of their bound). A converged end with inactive
-    travel rows stays a local optimum under wider rows: nothing to re-solve. None for a problem
+    travel rows stays a local optimum under wider rows: nothing to re-solve; and when the best end
+    is one, none (:data:`WIDE_ONLY_IF_BEST_BOUND`). None for a problem
     without a motion, with a travel bound of ``travel`` already, or with a requested tolerance,
     design keys or per-pose tool angles (their own phases)."""
     m = problem.motion
@@ -208,9 +215,13 @@ def wide_candidates(problem, runs, travel=WIDE_TRAVEL):
             ends.append(i)
         if len(ends) >= WIDE_RUNS:
             break
-    return [
-        i for i in ends if runs[i].status != rs.CONVERGED or travel_used(problem, runs[i].x) >= m.travel - WIDE_ACTIVE
-    ]
+
+    def bound(i):  # not converged (a salvaged frame), or a close pair's joint at the travel rows' bound
+        return runs[i].status != rs.CONVERGED or travel_used(problem, runs[i].x) >= m.travel - WIDE_ACTIVE
+
+    if WIDE_ONLY_IF_BEST_BOUND and ends and not bound(ends[0]):
+        return []  # the best answer is a local optimum with the wider rows too: no re-solve (see WIDE_ONLY_IF_BEST_BOUND)
+    return [i for i in ends if bound(i)]
 
 
 def _wide_pass(problem, solver, maxiter, runs, left, progress, travel=WIDE_TRAVEL):
