@@ -774,7 +774,9 @@ def relaxed_memo():
     that end is the run's phase-1 frame its per-pose phase is the run's own again (the wide
     problem's relaxation is the same object: :func:`relaxed` is cached on the problem, which
     :func:`~cellplace.optimize.multistart.wide_problem` copies, and the per-pose phase has no
-    travel rows). The same bits as solving again (see :func:`relaxed_criterion`)."""
+    travel rows). A replay is the kept phase exactly; from a start that differs from the kept one
+    in the last bits only (:data:`SAME_START_X`, :data:`SAME_START_Q`: a wrap's rounding) it stands
+    for solving from there (see :func:`relaxed_criterion`)."""
     token = _RELAXED_MEMO.set([])
     try:
         yield
@@ -851,8 +853,9 @@ def _replay(e, rec):
 
 def relaxed_criterion(problem, objective, x, q_ref, solver, maxiter, rec):
     """:func:`_relaxed_criterion`, kept and replayed within :func:`relaxed_memo` (the same phase from
-    the same start: the same relaxed problem object, objective, solver, ``maxiter``, bits of ``x``
-    and ``q_ref``, motion check; a Recorder that lets it run as far: then the same bits)."""
+    the same start: the same relaxed problem object, objective, solver, ``maxiter`` and motion check,
+    ``x`` and ``q_ref`` within :data:`SAME_START_X` and :data:`SAME_START_Q` of the kept ones; a
+    Recorder that lets it run as far)."""
     memo = _RELAXED_MEMO.get()
     if memo is None:
         return _relaxed_criterion(problem, objective, x, q_ref, solver, maxiter, rec)
