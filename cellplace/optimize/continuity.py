@@ -65,12 +65,8 @@ values spread less than :data:`CHART_EPS` are constant (see :func:`continuity_ro
 
 from __future__ import annotations
 
-import contextlib
-import contextvars
-import copy
 import dataclasses
 import functools
-import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -753,141 +749,7 @@ def relaxed(problem):
     return free
 
 
-#: a per-pose phase is replayed from a start whose variables are within this of the kept one's (m or
-#: rad, each) ...
-SAME_START_X = 1e-12
-#: ... and whose reference joints (the branch's ``q_ref``) within this (rad, each): a run's end is its
-#: phase-1 frame with the angles wrapped into a turn (``Problem.wrap_angles``), which moves their last
-#: bits (on the grid job 1.1e-16 rad, q_ref 1.2e-14 rad)
-SAME_START_Q = 1e-9
-#: the per-pose phases of one :func:`~cellplace.optimize.multistart.optimize_global` call
-#: (:func:`relaxed_memo`; None outside one): a list of :class:`_RelaxedRun`
-_RELAXED_MEMO = contextvars.ContextVar("cellplace_relaxed_memo", default=None)
-
-
-@contextlib.contextmanager
-def relaxed_memo():
-    """Within the block, :func:`relaxed_criterion` keeps each per-pose phase it runs and replays
-    it (the same :class:`~.phases.PhaseResult`, exact status, iteration counts, history, iterates
-    and progress calls) when asked for the same phase again: the wide pass of
-    :func:`~cellplace.optimize.multistart.optimize_global` re-solves from a run's end, and when
-    that end is the run's phase-1 frame its per-pose phase is the run's own again (the wide
-    problem's relaxation is the same object: :func:`relaxed` is cached on the problem, which
-    :func:`~cellplace.optimize.multistart.wide_problem` copies, and the per-pose phase has no
-    travel rows). A replay is the kept phase exactly; from a start that differs from the kept one
-    in the last bits only (:data:`SAME_START_X`, :data:`SAME_START_Q`: a wrap's rounding) it stands
-    for solving from there (see :func:`relaxed_criterion`)."""
-    token = _RELAXED_MEMO.set([])
-    try:
-        yield
-    finally:
-        _RELAXED_MEMO.reset(token)
-
-
-@dataclass
-class _RelaxedRun:
-    """One kept per-pose phase: what it was asked (``free`` the relaxed problem, ``check`` the
-    motion check's inputs, ``key`` the rest) and what it did to the Recorder."""
-
-    free: object
-    check: tuple
-    key: tuple
-    start: tuple  # (x, q_ref) of the phase
-    rec_type: type
-    budget: int
-    counts: dict  # the Recorder's counter increments
-    history: list  # its history entries (one per iteration)
-    iterates: list | None  # the iterates it added (core's _Iterates), None: a plain Recorder
-    out: tuple  # (PhaseResult, exact)
-
-
-def _motion_check_inputs(problem):
-    """What :func:`motion_ok` reads besides ``q`` (compared by identity; the travel bound is not
-    among them: the exact check's 90 deg is fixed)."""
-    m = problem.motion
-    if m is None:
-        return (problem.robot,)
-    return (problem.robot, m.index, m.operation, m.order)  # (the analysis follows from these)
-
-
-def _same(a, b):
-    return len(a) == len(b) and all(u is v for u, v in zip(a, b))
-
-
-def _same_start(a, b):
-    """Whether two starts ``(x, q_ref)`` are one up to the last bits of a 2 pi wrap (:data:`SAME_START_X`,
-    :data:`SAME_START_Q`; ``q_ref`` None on both or on neither)."""
-    (xa, qa), (xb, qb) = a, b
-    if xa.shape != xb.shape or (qa is None) != (qb is None):
-        return False
-    if not np.all(np.abs(xa - xb) <= SAME_START_X):
-        return False
-    return qa is None or (qa.shape == qb.shape and bool(np.all(np.abs(qa - qb) <= SAME_START_Q)))
-
-
-def _replayable(e, free, check, key, start, rec):
-    """Whether kept run ``e`` is this call's phase and the Recorder ``rec`` would let it run to the
-    same end: the same budget with room for its iterations (it was not stopped by the budget or the
-    clock when kept) and time left."""
-    if e.free is not free or e.key != key or not _same(e.check, check) or type(rec) is not e.rec_type:
-        return False
-    if not _same_start(e.start, start):
-        return False
-    if rec.budget != e.budget or rec.counter["nit"] + e.counts["nit"] > rec.budget or rec.exhausted:
-        return False
-    return rec.max_seconds is None or time.perf_counter() - rec.t0 <= rec.max_seconds
-
-
-def _replay(e, rec):
-    for h in e.history:  # as Recorder.__call__: the count, the history entry, the progress call
-        rec.counter["nit"] += 1
-        rec.history.append(dict(h))
-        if rec.progress:
-            rec.progress(h["phase"], rec.counter["nit"], h["objective"])
-    for k in ("nfev", "njev"):
-        rec.counter[k] += e.counts[k]
-    if e.iterates is not None:
-        rec.iterates.extend((f, v, x.copy()) for f, v, x in e.iterates)
-    return copy.deepcopy(e.out)
-
-
 def relaxed_criterion(problem, objective, x, q_ref, solver, maxiter, rec):
-    """:func:`_relaxed_criterion`, kept and replayed within :func:`relaxed_memo` (the same phase from
-    the same start: the same relaxed problem object, objective, solver, ``maxiter`` and motion check,
-    ``x`` and ``q_ref`` within :data:`SAME_START_X` and :data:`SAME_START_Q` of the kept ones; a
-    Recorder that lets it run as far)."""
-    memo = _RELAXED_MEMO.get()
-    if memo is None:
-        return _relaxed_criterion(problem, objective, x, q_ref, solver, maxiter, rec)
-    free, check = relaxed(problem), _motion_check_inputs(problem)
-    key = (type(objective), objective.name, solver, int(maxiter))
-    start = (np.array(x, dtype=float), None if q_ref is None else np.array(q_ref, dtype=float))
-    for e in memo:
-        if _replayable(e, free, check, key, start, rec):
-            return _replay(e, rec)
-    counts0, h0 = dict(rec.counter), len(rec.history)
-    it = getattr(rec, "iterates", None)
-    i0 = None if it is None else len(it)
-    out = _relaxed_criterion(problem, objective, x, q_ref, solver, maxiter, rec)
-    if not rec.exhausted and not rec.timed_out and len(rec.history) - h0 == rec.counter["nit"] - counts0["nit"]:
-        memo.append(
-            _RelaxedRun(
-                free=free,
-                check=check,
-                key=key,
-                start=start,
-                rec_type=type(rec),
-                budget=rec.budget,
-                counts={k: rec.counter[k] - counts0[k] for k in ("nit", "nfev", "njev")},
-                history=[dict(h) for h in rec.history[h0:]],
-                iterates=None if it is None else [(f, v, xx.copy()) for f, v, xx in rec.iterates[i0:]],
-                out=copy.deepcopy(out),
-            )
-        )
-    return out
-
-
-def _relaxed_criterion(problem, objective, x, q_ref, solver, maxiter, rec):
     """The criterion phase of the per-pose relaxation first (``problem`` without its motion):
     its optimum is also the motion's when the exact check finds it one motion (the motion
     only removes frames), and the relaxed phase runs without the continuity rows, which a

@@ -16,9 +16,7 @@
 3. one motion and ``nearest`` (the global stage ran): the **wide pass** -- from the ends of the
    best two distinct feasible runs whose objective's phase did not converge or whose travel rows
    are active, the local method once more with the travel rows at :data:`WIDE_TRAVEL` (75 deg
-   instead of 60; :func:`wide_problem`, a per-problem bound); its runs join the others (a
-   re-solve from a run's phase-1 frame replays that run's per-pose phase instead of solving it
-   again: :func:`cellplace.optimize.continuity.relaxed_memo`, the same bits);
+   instead of 60; :func:`wide_problem`, a per-problem bound); its runs join the others;
 4. the best verified result by :func:`rank`: feasible first, then the objective (distance
    to C0 for ``nearest``, else the larger criterion), then the larger worst margin, then
    the earlier start; among results without a feasible frame the fewest failing poses;
@@ -47,7 +45,6 @@ from .. import search as gs
 from ..job import SearchSpec
 from . import result as rs
 from .ballproof import BALL_GAP, nothing_within
-from .continuity import relaxed_memo
 from .core import optimize
 from .problem import Problem
 from .threads import one_blas_thread
@@ -328,9 +325,7 @@ def optimize_global(
     the record after the others, each with ``wide_from`` (the run whose end it started from) and
     ``travel``.
     """
-    # the global stage too: every result-deciding step on one BLAS thread; the runs' per-pose phases
-    # kept for the wide pass, which replays one it would solve again (continuity.relaxed_memo)
-    with one_blas_thread(), relaxed_memo():
+    with one_blas_thread():  # the global stage too: every result-deciding step on one BLAS thread
         result = _optimize_global(
             problem, solver, objective, maxiter, progress, budget, labels, max_seconds, wide_travel
         )
