@@ -84,6 +84,11 @@ WRIST_FLOOR = 0.0
 WRIST_SCALE = np.sin(FLIP_Q5) ** 2
 
 
+#: below the travel bound by more than this (rad), a pair's plain joint move has no travel term: its
+#: short-way move (:func:`_wrapped`) differs from it by the wrap's rounding only (a few 1e-16 rad)
+TRAVEL_SLACK = 1e-12
+
+
 def _wrapped(x):
     """``x`` taken into (-pi, pi]."""
     return -(np.remainder(-np.asarray(x, dtype=float) + np.pi, 2 * np.pi) - np.pi)
@@ -526,11 +531,19 @@ def motion_penalty(q, theta, lower, upper, margins, close, travel=SMOOTH_TRAVEL)
         a, b = close[:, 0], close[:, 1]
         # fancy indexing along the pose axis leaves the pair axis outermost in memory: copied
         # contiguous, so that each candidate's sums run in the same order whatever M
-        over = _wrap_own(np.ascontiguousarray(q[:, b] - q[:, a]))  # (M, E, 6)
-        np.abs(over, out=over)  # delta, the short-way move
-        over -= travel
-        np.maximum(over, 0.0, out=over)
-        over *= over
+        diff = np.ascontiguousarray(q[:, b] - q[:, a])  # (M, E, 6)
+        # the term is 0.0 where the plain move is under the bound: there the short-way move is the
+        # move itself up to the wrap's rounding (a few 1e-16 rad), so only the other entries are
+        # wrapped (the same bits: the same operations on them, +0.0 elsewhere as max(., 0.0) gives)
+        over = np.zeros_like(diff)
+        big = np.abs(diff) > travel - TRAVEL_SLACK
+        if big.any():
+            sub = _wrap_own(diff[big])
+            np.abs(sub, out=sub)  # delta, the short-way move
+            sub -= travel
+            np.maximum(sub, 0.0, out=sub)
+            sub *= sub
+            over[big] = sub
         pair = np.sum(over, axis=-1)  # (M, E)
         theta = np.asarray(theta, dtype=float)
         s5 = np.sin(theta[..., 4])
