@@ -135,6 +135,19 @@ OPEN_WRIST = False
 #: tests/test_wrist_q6.py then ends "no feasible frame found" (its optimum flips q6) though a
 #: one-motion frame 8.0 mm from C0 exists
 LAZY_WRIST = True
+#: the regularised wrist rows' ``eps`` (:func:`_bend_weights`): the bend vectors are divided by
+#: ``sqrt(sin^2 theta5 + eps^2)``, so a row is about the cosine of the swing wherever the wrist is
+#: bent by more than ``eps``, at most 1 (the plain row ``u_a . u_b / sin^2 10 deg`` is that times
+#: ``sin theta5_a sin theta5_b / sin^2 10 deg``: up to 33 with the wrist bent, and next to a straight
+#: wrist nearly 0 whatever q4 and q6 swing); below ``eps`` the two rows are about the same. ``eps`` is
+#: the check's 10 deg (FLIP_Q5): on the two-row wall family of tests/test_wrist_reg.py 1 and 2 deg
+#: (rows steeper next to the straight wrist) found as few one-motion frames as the plain rows, 10 and
+#: 20 deg more (measured in this module's tests' file)
+WRIST_EPS = np.sin(ct.FLIP_Q5)
+#: whether every problem's close-pair wrist rows are the regularised ones (False: the plain rows, and
+#: the regularised ones for a problem once the exact check of a one-motion solve needs them,
+#: :data:`LAZY_WRIST`, :attr:`MotionPairs.wrist_reg`)
+WRIST_REG = False
 #: the wrist rows' floor of ``u_a . u_b`` (0: q4 turns by at most 90 deg across a close pair)
 KAPPA = ct.WRIST_FLOOR
 #: the wrist rows are divided by this (sin^2 of 10 deg), so that they are of order one near the floor
@@ -173,6 +186,10 @@ class MotionPairs:
     #: whether the job's other steps of the visiting order (:meth:`open_steps`) get wrist rows
     #: (turned on as :attr:`wrist_q6`, for a flip there; or always, :data:`OPEN_WRIST`)
     open_wrist: bool = False
+    #: whether the close pairs' wrist rows are the regularised ones (:func:`_bend_weights`: informative
+    #: next to a straight wrist; turned on as :attr:`wrist_q6`, for a flip there; or always,
+    #: :data:`WRIST_REG`)
+    wrist_reg: bool = False
     #: the travel rows' bound (rad) of this problem: :data:`TRAVEL` by default; the wide pass of
     #: :func:`cellplace.optimize.multistart.optimize_global` re-solves with a copy at ``WIDE_TRAVEL``
     travel: float = TRAVEL
@@ -199,13 +216,13 @@ class MotionPairs:
             return self.index, self.operation
         return self.index[self.order], self.operation[self.order]
 
-    def with_rows(self, q6=False, open=False):
-        """The same pairs with :attr:`wrist_q6` and/or :attr:`open_wrist` on besides those already
-        on (the cached pairs kept: the same grid)."""
-        q6, open = bool(q6 or self.wrist_q6), bool(open or self.open_wrist)
-        if (q6, open) == (self.wrist_q6, self.open_wrist):
+    def with_rows(self, q6=False, open=False, reg=False):
+        """The same pairs with :attr:`wrist_q6`, :attr:`open_wrist` and/or :attr:`wrist_reg` on
+        besides those already on (the cached pairs kept: the same grid)."""
+        q6, open, reg = bool(q6 or self.wrist_q6), bool(open or self.open_wrist), bool(reg or self.wrist_reg)
+        if (q6, open, reg) == (self.wrist_q6, self.open_wrist, self.wrist_reg):
             return self
-        out = dataclasses.replace(self, wrist_q6=q6, open_wrist=open)
+        out = dataclasses.replace(self, wrist_q6=q6, open_wrist=open, wrist_reg=reg)
         for kept in ("analysis", "open_steps"):
             if kept in self.__dict__:
                 out.__dict__[kept] = self.__dict__[kept]
@@ -398,6 +415,34 @@ def _bend_derivatives(s5, c5, cj, sj, d5, dj):
     return np.stack([c5 * cj * d5 - s5 * sj * dj, c5 * sj * d5 + s5 * cj * dj], -1)
 
 
+def _wrist_eps(pairs):
+    """The close-pair wrist rows' regularisation ``eps`` of ``pairs`` (:data:`WRIST_EPS` with
+    :data:`WRIST_REG` or the pairs' :attr:`MotionPairs.wrist_reg`), else 0: the plain rows."""
+    return WRIST_EPS if WRIST_REG or getattr(pairs, "wrist_reg", False) else 0.0
+
+
+def _bend_weights(s5, c5, eps, d5=None):
+    """``w = 1 / sqrt(sin^2 theta5 + eps^2)`` ``(N,)`` of the regularised wrist rows (``s5``, ``c5``
+    ``(N,)`` the sine and cosine of theta5), and with ``d5`` ``(k, N)`` (theta5's derivatives) also
+    ``dw = -sin theta5 cos theta5 w^3 d5`` ``(k, N)``. The row of a close pair is
+    ``(u_a . u_b - KAPPA) w_a w_b``: ``|u| = |sin theta5|``, so ``u w`` is a smooth function of the
+    bend vector ``u`` (of the pose), of length under 1 and about 1 once the wrist is bent by more than
+    ``eps``; the row keeps the sign of the plain one (the same feasible set) and is about the cosine
+    of the swing there, instead of that times ``sin theta5_a sin theta5_b / sin^2 10 deg``."""
+    w = 1.0 / np.sqrt(s5 * s5 + eps * eps)
+    if d5 is None:
+        return w
+    return w, -(s5 * c5 * w**3) * d5
+
+
+def _regularised(ddot, plain, wa, wb, dwa, dwb):
+    """The regularised wrist rows' derivatives ``d(plain w_a w_b)``: ``ddot`` ``(k, ...)`` the
+    derivatives of ``u_a . u_b``, ``plain`` ``u_a . u_b - KAPPA``, ``w`` and ``dw`` of
+    :func:`_bend_weights` at the two poses (one expression for the full Jacobian and the screened
+    rows' one: the same bits)."""
+    return ddot * (wa * wb) + plain * (dwa * wb + wa * dwb)
+
+
 def _wrist_allowances(wrist_allow, wj, allow, M):
     """Per wrist joint ``(A (N,), B (N,))``: the worst-case change of its bend vector and the
     vectors' length ``B = |sin theta5|`` (see :func:`continuity_rows`). Without q6's own ``A6``
@@ -482,21 +527,39 @@ def continuity_rows(problem, res, derivatives=True, allow=None, rows=None, wrist
     theta = r.theta_from_q(q)
     u, s5, c5, cj, sj = _bend_vectors(theta, wj)  # u (N, J, 2)
     dot = np.einsum("eji,eji->je", u[a], u[b])  # (J, E): rows in (joint, pair) order
+    eps = _wrist_eps(pairs)
+    plain = dot - KAPPA  # (the regularised rows' Jacobian: of the row without the allowances)
     if wrist_allow is not None:  # a frame error's worst case (tolerance), held fixed
         for j, (A, B) in enumerate(_wrist_allowances(wrist_allow, wj, allow, _theta_map(r))):
             dot[j] = dot[j] - (A[a] * B[b] + B[a] * A[b] + A[a] * A[b])
-    gs.append(((dot - KAPPA) / WRIST_SCALE).ravel())
+    if eps:  # the regularised rows: (u_a . u_b - KAPPA) w_a w_b
+        w = _bend_weights(s5[:, 0], c5[:, 0], eps)
+        gs.append(((dot - KAPPA) * (w[a] * w[b])).ravel())
+    else:
+        gs.append(((dot - KAPPA) / WRIST_SCALE).ravel())
     if derivatives:
         M = _theta_map(r)
         dth = np.einsum("knj,ji->kni", dq, M)  # (k, N, 6)
         du = _bend_derivatives(s5, c5, cj, sj, dth[:, :, 4], dth[:, :, wj])  # (k, N, J, 2)
         ddot = np.einsum("keji,eji->kje", du[:, a], u[b]) + np.einsum("eji,keji->kje", u[a], du[:, b])
-        Js.append((ddot / WRIST_SCALE).reshape(dq.shape[0], -1).T)
+        if eps:
+            w, dw = _bend_weights(s5[:, 0], c5[:, 0], eps, dth[:, :, 4])
+            Js.append(_regularised(ddot, plain, w[a], w[b], dw[:, None, a], dw[:, None, b]).reshape(dq.shape[0], -1).T)
+        else:
+            Js.append((ddot / WRIST_SCALE).reshape(dq.shape[0], -1).T)
         if diag is not None:  # the bend vectors of each pose of the pair move with its own angle
             e = diag.dq @ M  # (N, 6)
             da = _bend_derivatives(s5, c5, cj, sj, e[None, :, 4], e[None][:, :, wj])[0]  # (N, J, 2)
-            per_a = (np.einsum("eji,eji->je", da[a], u[b]) / WRIST_SCALE).ravel()
-            per_b = (np.einsum("eji,eji->je", u[a], da[b]) / WRIST_SCALE).ravel()
+            if eps:
+                dw = _bend_weights(s5[:, 0], c5[:, 0], eps, e[None, :, 4])[1][0]  # (N,)
+                zero = np.zeros_like(dw)
+                da_ = np.einsum("eji,eji->je", da[a], u[b])[None]
+                db_ = np.einsum("eji,eji->je", u[a], da[b])[None]
+                per_a = _regularised(da_, plain, w[a], w[b], dw[a], zero[b])[0].ravel()
+                per_b = _regularised(db_, plain, w[a], w[b], zero[a], dw[b])[0].ravel()
+            else:
+                per_a = (np.einsum("eji,eji->je", da[a], u[b]) / WRIST_SCALE).ravel()
+                per_b = (np.einsum("eji,eji->je", u[a], da[b]) / WRIST_SCALE).ravel()
             na = np.tile(a, len(wj))
             Js[-1] = problem.jacobian(Js[-1], na, per_a, np.tile(b, len(wj)), per_b)
 
@@ -604,7 +667,13 @@ def _rows_jacobian(problem, res, rows, chart, allow=None):
         du = _bend_derivatives(s5, c5, cj, sj, dth[:, :, 4], dth[:, :, wj])  # (k, P, J, 2)
         ia, ib = inv[: ea.size], inv[ea.size :]
         ddot = np.einsum("kei,ei->ke", du[:, ia, jw], u[ib, jw]) + np.einsum("ei,kei->ke", u[ia, jw], du[:, ib, jw])
-        J[sel] = (ddot / WRIST_SCALE).T
+        eps = _wrist_eps(pairs)
+        if eps:
+            plain = np.einsum("ei,ei->e", u[ia, jw], u[ib, jw]) - KAPPA
+            w, dw = _bend_weights(s5[:, 0], c5[:, 0], eps, dth[:, :, 4])
+            J[sel] = _regularised(ddot, plain, w[ia], w[ib], dw[:, ia], dw[:, ib]).T
+        else:
+            J[sel] = (ddot / WRIST_SCALE).T
     # transfer wrist rows (a cell's step, q4/q6, end): the block's own products, then its rows
     if transfers.size and TRANSFER_WRIST:
         sel, loc = block(4 * transfers.size)
@@ -668,7 +737,7 @@ def motion_ok_many(problem, Q):
     return ct.continuous_many(Q, r.lower, r.upper, idx, op, wrist, pairs=pairs.analysis)
 
 
-def missing_wrist_rows(problem, x):
+def missing_wrist_rows(problem, x, reg=False):
     """``(q6, open)``: the wrist rows the problem lacks that would have forbidden the breaks the
     exact check finds at ``x`` -- when every pose is feasible (:func:`~.problem.exact_status` of
     the problem without its motion) and every break the motion check
@@ -677,15 +746,23 @@ def missing_wrist_rows(problem, x):
     (``q6``: the close pairs' q6 rows, :attr:`MotionPairs.wrist_q6`) or on a step of the visiting
     order that is not a close pair (``open``: :attr:`MotionPairs.open_wrist`). ``(False, False)``
     otherwise: a break those rows do not address, a problem without a motion, rows already on,
-    without :data:`LAZY_WRIST`, or a cell (its own rows and check)."""
+    without :data:`LAZY_WRIST`, or a cell (its own rows and check).
+
+    With ``reg``: ``(q6, open, reg)``, ``reg`` the regularised close-pair rows
+    (:attr:`MotionPairs.wrist_reg`) when a close pair's flip is of a joint whose rows the problem
+    has (q4; q6 with its rows on) next to a straight wrist (``|sin theta5|`` under ``sin``
+    :data:`ct.FLIP_Q5` at an end): there the plain row ``u_a . u_b`` is about
+    ``sin theta5_a sin theta5_b`` times the cosine of the swing, so a phase may end with it
+    violated by a sliver that is a flip (:func:`_bend_weights`)."""
     from .problem import exact_status
 
-    none = (False, False)
+    none = (False, False, False) if reg else (False, False)
     pairs = problem.motion
     if not LAZY_WRIST or pairs is None or pairs.order is not None or hasattr(problem, "exact"):
         return none
     has_q6, has_open = WRIST_Q6 or pairs.wrist_q6, OPEN_WRIST or pairs.open_wrist
-    if has_q6 and (has_open or not pairs.open_steps.size):
+    has_reg = not reg or WRIST_REG or pairs.wrist_reg
+    if has_q6 and (has_open or not pairs.open_steps.size) and has_reg:
         return none
     q = exact_status(problem, x)[3]  # (the phase's own check of its end: remembered)
     if not np.isfinite(q).all():
@@ -696,33 +773,38 @@ def missing_wrist_rows(problem, x):
         return none  # no pose with the wrist near straight: no flip (the check's rule)
     events = ct.continuity(q, r.lower, r.upper, pairs.index, pairs.operation, wrist=wrist).events
     close = {(int(i), int(k)) for i, k in pairs.close}
-    want_q6 = want_open = False
+    want_q6 = want_open = want_reg = False
     for e in events:
         if e.kind != "flip":
             return none
         if (e.a, e.b) not in close:
             want_open = True  # a step that is not a close pair: the open-step rows (q4 and q6)
-        elif e.joints == (5,):
+            continue
+        if e.joints == (5,) and not has_q6:
             want_q6 = True  # q6 alone on a close pair (q4's row held)
+        elif not has_reg:
+            want_reg = True  # a flip the close pairs' rows held: the plain rows are blind next to straight
         else:
-            return none  # q4 flipped on a close pair: its rows are there
-    if (want_q6 and has_q6) or (want_open and has_open) or not (want_q6 or want_open):
+            return none  # q4 (or q6 with its rows) flipped on a close pair: its rows are there
+    if (want_open and has_open) or not (want_q6 or want_open or want_reg):
         return none  # the rows were there: not what is missing
     if not exact_status(relaxed(problem), x)[0]:
         return none
-    return want_q6, want_open
+    return (want_q6, want_open, want_reg) if reg else (want_q6, want_open)
 
 
-def with_wrist_rows(problem, q6=False, open=False):
+def with_wrist_rows(problem, q6=False, open=False, reg=False):
     """The problem with the q6 wrist rows (``q6``, :attr:`MotionPairs.wrist_q6`) and/or the
     open-step wrist rows (``open``, :attr:`MotionPairs.open_wrist`) on: a copy (cached on the
     problem, as :func:`relaxed`), so that the rows come on for this problem only -- never a
     module flag changed at run time -- and the copy checks, evaluates and reports as the problem
     does (only its continuity rows differ). The problem itself when those rows are on already."""
-    motion = problem.motion.with_rows(q6=q6, open=open)
+    motion = problem.motion.with_rows(q6=q6, open=open, reg=reg)
     if motion is problem.motion:
         return problem
     key = f"_wrist_rows_{int(motion.wrist_q6)}{int(motion.open_wrist)}"
+    if motion.wrist_reg:
+        key += "r"  # (the regularised close-pair rows, ``reg``)
     on = problem.__dict__.get(key)
     if on is None:
         import copy

@@ -121,13 +121,19 @@ def _missing_rows(problem, x, rec):
     ``(q6, open)``), or None: nothing they would forbid, or no budget left to solve again."""
     if rec.exhausted or problem.motion is None or x is None:
         return None
-    want = missing_wrist_rows(problem, x)
+    want = missing_wrist_rows(problem, x, reg=True)
     return want if any(want) else None
 
 
 def _rows_name(want):
-    names = {(True, False): "q6 rows", (False, True): "open-step wrist rows"}
-    return names.get(tuple(want), "q6 and open-step wrist rows")
+    q6, open_, reg = (tuple(want) + (False,))[:3]
+    names = {
+        (True, False): "q6 rows",
+        (False, True): "open-step wrist rows",
+        (True, True): "q6 and open-step wrist rows",
+    }
+    parts = [names[(q6, open_)]] if q6 or open_ else []
+    return " and ".join(parts + ["regularised wrist rows"] if reg else parts)
 
 
 def _motion_phase(problem, obj, x, q_ref, solver, cap, rec, ball):
