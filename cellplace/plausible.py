@@ -53,9 +53,13 @@ MAX_ANGLE_DEG = 3600.0
 MAX_ANGLE_SCALE_MM = 1e5
 MAX_ITERATIONS = 100_000
 MAX_NAME = 255
-#: measured peak memory per pose (bytes; RSS growth from 5,000 to 15,000 and 10,000 to 30,000
-#: poses, ``--json``): ``optimize`` ~8.9 kB, ``check`` ~6.6 kB
-BYTES_PER_POSE_OPTIMIZE = 9000
+#: measured peak memory per pose of ``optimize --json`` (bytes: the growth of the peak RSS from 5,000
+#: to 15,000 poses, ``python benchmarks/bench_memory.py``, docs/reliability.md "The pose limit")
+MEASURED_BYTES_PER_POSE_OPTIMIZE = 6200
+#: the pose-limit message's figure is the measured one times this (other jobs' arrays differ: more
+#: operations, a tolerance report, per-pose tool angles), rounded up to 0.1 kB
+MEMORY_SAFETY = 1.25
+BYTES_PER_POSE_OPTIMIZE = int(-(-MEASURED_BYTES_PER_POSE_OPTIMIZE * MEMORY_SAFETY // 100) * 100)
 BYTES_PER_POSE_CHECK = 6600
 #: the default pose limit: about 1.8 GB of memory in ``optimize`` (1.3 GB in ``check``)
 DEFAULT_MAX_POSES = 200_000

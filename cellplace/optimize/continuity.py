@@ -148,6 +148,10 @@ WRIST_EPS = np.sin(ct.FLIP_Q5)
 #: the regularised ones for a problem once the exact check of a one-motion solve needs them,
 #: :data:`LAZY_WRIST`, :attr:`MotionPairs.wrist_reg`)
 WRIST_REG = False
+#: whether the lazy rows (:data:`LAZY_WRIST`) come on for cells too (their steps inside a station
+#: that are not close pairs, the close pairs' q6 and regularised rows; False: jobs only, as before,
+#: to compare in tests)
+LAZY_WRIST_CELLS = True
 #: the wrist rows' floor of ``u_a . u_b`` (0: q4 turns by at most 90 deg across a close pair)
 KAPPA = ct.WRIST_FLOOR
 #: the wrist rows are divided by this (sin^2 of 10 deg), so that they are of order one near the floor
@@ -231,12 +235,13 @@ class MotionPairs:
     @functools.cached_property
     def open_steps(self):
         """``(S,)`` the positions in the visiting order where a step that is not a close pair ends
-        (a change of row: the step from position ``p - 1`` to ``p``), for a job; a cell (``order``
-        or ``transfers`` given) none (its steps between stations have the transfer rows)."""
-        if self.order is not None or self.transfers is not None:
-            return np.zeros(0, dtype=int)
+        (a change of row: the step from position ``p - 1`` to ``p``); of a cell those inside a
+        station (its steps from one station to the next, ``transfers``, have the transfer rows)."""
         a, b, close = self.analysis
         out = b[~close]  # (steps of the visiting order: every grid-neighbour pair is close)
+        if self.transfers is not None and self.transfers.size:
+            out = out[~np.isin(out, self.transfers)]
+        out = np.ascontiguousarray(out, dtype=int)
         out.setflags(write=False)
         return out
 
@@ -746,7 +751,8 @@ def missing_wrist_rows(problem, x, reg=False):
     (``q6``: the close pairs' q6 rows, :attr:`MotionPairs.wrist_q6`) or on a step of the visiting
     order that is not a close pair (``open``: :attr:`MotionPairs.open_wrist`). ``(False, False)``
     otherwise: a break those rows do not address, a problem without a motion, rows already on,
-    without :data:`LAZY_WRIST`, or a cell (its own rows and check).
+    without :data:`LAZY_WRIST`, or a cell without :data:`LAZY_WRIST_CELLS`; on a cell a flip on a
+    step from one station to the next (the transfer wrist rows are there).
 
     With ``reg``: ``(q6, open, reg)``, ``reg`` the regularised close-pair rows
     (:attr:`MotionPairs.wrist_reg`) when a close pair's flip is of a joint whose rows the problem
@@ -758,7 +764,8 @@ def missing_wrist_rows(problem, x, reg=False):
 
     none = (False, False, False) if reg else (False, False)
     pairs = problem.motion
-    if not LAZY_WRIST or pairs is None or pairs.order is not None or hasattr(problem, "exact"):
+    cell = pairs is not None and (pairs.order is not None or pairs.transfers is not None or hasattr(problem, "exact"))
+    if not LAZY_WRIST or pairs is None or (cell and not LAZY_WRIST_CELLS):
         return none
     has_q6, has_open = WRIST_Q6 or pairs.wrist_q6, OPEN_WRIST or pairs.open_wrist
     has_reg = not reg or WRIST_REG or pairs.wrist_reg
@@ -771,12 +778,21 @@ def missing_wrist_rows(problem, x, reg=False):
     wrist = np.abs(np.sin(r.theta_from_q(q)[:, 4]))
     if not (wrist < np.sin(ct.FLIP_Q5)).any():
         return none  # no pose with the wrist near straight: no flip (the check's rule)
-    events = ct.continuity(q, r.lower, r.upper, pairs.index, pairs.operation, wrist=wrist).events
-    close = {(int(i), int(k)) for i, k in pairs.close}
+    close = pairs.close
+    if pairs.order is not None:  # a cell: the stacked poses in the visiting order, as motion_ok
+        order = np.asarray(pairs.order)
+        q, wrist = q[order], wrist[order]
+        at = np.empty_like(order)
+        at[order] = np.arange(order.size)  # a stacked pose's position in the visiting order
+        close = np.sort(at[close], axis=1)
+    idx, op = pairs.visiting()
+    events = ct.continuity(q, r.lower, r.upper, idx, op, wrist=wrist).events
+    close = {(int(i), int(k)) for i, k in close}
+    transfers = set() if pairs.transfers is None else {int(t) for t in pairs.transfers}
     want_q6 = want_open = want_reg = False
     for e in events:
-        if e.kind != "flip":
-            return none
+        if e.kind != "flip" or (e.b in transfers and e.a == e.b - 1 and (e.a, e.b) not in close):
+            return none  # not a flip, or one on a cell's step to the next station (its own rows)
         if (e.a, e.b) not in close:
             want_open = True  # a step that is not a close pair: the open-step rows (q4 and q6)
             continue
