@@ -11,6 +11,7 @@ constant against them. Memory does not depend on the machine's load (time does: 
 
     python benchmarks/bench_memory.py            # optimize 5,000 / 15,000 poses, check 10,000 / 30,000
     python benchmarks/bench_memory.py --quick    # optimize 1,000 / 3,000 poses only
+    python benchmarks/bench_memory.py --optimize-only
 """
 
 from __future__ import annotations
@@ -63,8 +64,13 @@ def peak_mb(command, path):
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="optimize at 1,000 and 3,000 poses only")
+    ap.add_argument("--optimize-only", action="store_true", help="optimize at 5,000 and 15,000 poses only")
     args = ap.parse_args(argv)
-    runs = [("optimize", (1000, 3000))] if args.quick else [("optimize", (5000, 15000)), ("check", (10000, 30000))]
+    runs = [("optimize", (5000, 15000)), ("check", (10000, 30000))]
+    if args.quick:
+        runs = [("optimize", (1000, 3000))]
+    elif args.optimize_only:
+        runs = runs[:1]
     out = {}
     with tempfile.TemporaryDirectory() as tmp:
         for command, sizes in runs:

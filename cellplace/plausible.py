@@ -54,14 +54,19 @@ MAX_ANGLE_SCALE_MM = 1e5
 MAX_ITERATIONS = 100_000
 MAX_NAME = 255
 #: measured peak memory per pose of ``optimize --json`` (bytes: the growth of the peak RSS from 5,000
-#: to 15,000 poses, ``python benchmarks/bench_memory.py``, docs/reliability.md "The pose limit")
-MEASURED_BYTES_PER_POSE_OPTIMIZE = 6200
-#: the pose-limit message's figure is the measured one times this (other jobs' arrays differ: more
-#: operations, a tolerance report, per-pose tool angles), rounded up to 0.1 kB
+#: to 15,000 poses, ``python benchmarks/bench_memory.py``, docs/reliability.md "The pose limit"): the
+#: largest of eight runs on 2026-12-15 (7.1-8.8 kB; the same code gives different peaks run to run)
+MEASURED_BYTES_PER_POSE_OPTIMIZE = 8800
+#: of ``check --json`` (10,000 to 30,000 poses, the same benchmark: 1.84-1.86 kB in three runs)
+MEASURED_BYTES_PER_POSE_CHECK = 1860
+#: the figures below are the measured ones times this (other jobs' arrays differ: more operations, a
+#: tolerance report, per-pose tool angles, another search budget), rounded up to 0.1 kB
 MEMORY_SAFETY = 1.25
+#: the pose-limit message's figure (bytes per pose in ``optimize``): 11 kB
 BYTES_PER_POSE_OPTIMIZE = int(-(-MEASURED_BYTES_PER_POSE_OPTIMIZE * MEMORY_SAFETY // 100) * 100)
-BYTES_PER_POSE_CHECK = 6600
-#: the default pose limit: about 1.8 GB of memory in ``optimize`` (1.3 GB in ``check``)
+BYTES_PER_POSE_CHECK = int(-(-MEASURED_BYTES_PER_POSE_CHECK * MEMORY_SAFETY // 100) * 100)
+#: the default pose limit: about 1.8 GB of measured growth in ``optimize`` (2.2 GB by the message's
+#: figure; 0.4 GB in ``check``)
 DEFAULT_MAX_POSES = 200_000
 MAX_POSES_ENV = "CELLPLACE_MAX_POSES"
 #: the most a box may hold however high CELLPLACE_MAX_POSES is set (index arrays stay int64-safe)

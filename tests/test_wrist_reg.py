@@ -297,3 +297,31 @@ def test_regularised_rows_with_per_pose_tool_angles(write_file):
         np.delete(g, np.arange(blk.start, blk.stop)), np.delete(g0, np.arange(blk.start, blk.stop))
     )
     assert not np.allclose(g[blk], g0[blk])
+
+
+def test_the_regularised_rows_come_on_for_a_sliver_only(wall):
+    """``_sliver``: a close-pair flip whose plain rows hold but for at most ``WRIST_SLIVER`` (the
+    defect: a 92 deg swing next to a straight wrist) gets the regularised rows; one that breaks them
+    plainly (a phase that stopped short: a 120 deg swing with the wrist bent by 3 deg) does not; q6's
+    swing counts only with its rows on."""
+    from cellplace.optimize.continuity import WRIST_SLIVER, _sliver
+
+    r = problem_from_job(wall).robot
+    assert WRIST_SLIVER == 1e-2
+
+    def at(s5_deg, swing4, swing6):
+        q = np.zeros((2, 6))
+        q[:, 4] = np.radians(s5_deg)
+        q[1, 3], q[1, 5] = np.radians(swing4), np.radians(swing6)
+        return q
+
+    def event(joints):
+        return ct.Event("flip", 0, 1, joints, (0.0,) * len(joints), "")
+
+    row = np.sin(np.radians(3.0)) ** 2 * np.cos(np.radians(92.0)) / WRIST_SCALE
+    assert -WRIST_SLIVER < row < 0
+    assert _sliver(r, at(3.0, 92.0, -92.0), event((3, 5)), has_q6=True)
+    assert not _sliver(r, at(3.0, 120.0, -92.0), event((3, 5)), has_q6=True)
+    assert _sliver(r, at(3.0, 92.0, -150.0), event((3, 5)), has_q6=False)  # q6 without its rows: not counted
+    assert not _sliver(r, at(3.0, 92.0, -150.0), event((3, 5)), has_q6=True)
+    assert not _sliver(r, at(3.0, 0.0, -150.0), event((5,)), has_q6=False)  # no rows of that joint

@@ -34,6 +34,11 @@ pose set is continuous (all rad, >= 0 is feasible):
   flip is q4 *or* q6 swinging more than 90 deg, and near the straight wrist the two swing by
   nearly opposite amounts (their sum is the tool's roll), so where q4's row is active q6 may
   swing past 90 deg (tests/test_wrist_q6.py). Rows in (joint, pair) order: q4's, then q6's.
+  With :attr:`MotionPairs.wrist_reg` (lazily, for a problem whose phase ends broken by a close-pair
+  flip those rows held; always with :data:`WRIST_REG`) the rows are the regularised
+  ``(u_a . u_b - KAPPA) w_a w_b``, ``w = 1 / sqrt(sin^2 theta5 + WRIST_EPS^2)`` (:func:`_bend_weights`):
+  the same sign, about the cosine of the swing once the wrist is bent by more than 10 deg, where the
+  plain row is that times ``sin theta5_a sin theta5_b / sin^2 10 deg``.
 
 * **transfer** -- a cell (:mod:`cellplace.optimize.cell`, ``MotionPairs.transfers``): every
   step of the visiting order from one station to the next, every joint whose range is under
@@ -140,9 +145,9 @@ LAZY_WRIST = True
 #: bent by more than ``eps``, at most 1 (the plain row ``u_a . u_b / sin^2 10 deg`` is that times
 #: ``sin theta5_a sin theta5_b / sin^2 10 deg``: up to 33 with the wrist bent, and next to a straight
 #: wrist nearly 0 whatever q4 and q6 swing); below ``eps`` the two rows are about the same. ``eps`` is
-#: the check's 10 deg (FLIP_Q5): on the two-row wall family of tests/test_wrist_reg.py 1 and 2 deg
-#: (rows steeper next to the straight wrist) found as few one-motion frames as the plain rows, 10 and
-#: 20 deg more (measured in this module's tests' file)
+#: the check's 10 deg (FLIP_Q5): on a family of 22 two-row walls (docs/search-and-continuity.md,
+#: "Next to a straight wrist") 1 and 2 deg (rows steeper next to the straight wrist) found as few
+#: one-motion frames as the plain rows, 10 and 20 deg more
 WRIST_EPS = np.sin(ct.FLIP_Q5)
 #: whether every problem's close-pair wrist rows are the regularised ones (False: the plain rows, and
 #: the regularised ones for a problem once the exact check of a one-motion solve needs them,
@@ -152,6 +157,12 @@ WRIST_REG = False
 #: that are not close pairs, the close pairs' q6 and regularised rows; False: jobs only, as before,
 #: to compare in tests)
 LAZY_WRIST_CELLS = True
+#: the most (plain row units, ``u_a . u_b / sin^2 10 deg``) a close-pair flip's rows may be violated
+#: by for the lazy step to turn the regularised rows on (:func:`missing_wrist_rows`): the defect
+#: ended at -4e-5 and -9e-5; a phase that stopped far from its rows is left as it was (and no
+#: per-pose check is spent on it). On the 22 two-row walls of docs/search-and-continuity.md 1e-2 and
+#: 1e-1 found 9 one-motion frames, 1e-3 8, no bound 9
+WRIST_SLIVER = 1e-2
 #: the wrist rows' floor of ``u_a . u_b`` (0: q4 turns by at most 90 deg across a close pair)
 KAPPA = ct.WRIST_FLOOR
 #: the wrist rows are divided by this (sin^2 of 10 deg), so that they are of order one near the floor
@@ -798,8 +809,8 @@ def missing_wrist_rows(problem, x, reg=False):
             continue
         if e.joints == (5,) and not has_q6:
             want_q6 = True  # q6 alone on a close pair (q4's row held)
-        elif not has_reg:
-            want_reg = True  # a flip the close pairs' rows held: the plain rows are blind next to straight
+        elif not has_reg and _sliver(r, q, e, has_q6):
+            want_reg = True  # a flip the close pairs' plain rows held but for a sliver: blind next to straight
         else:
             return none  # q4 (or q6 with its rows) flipped on a close pair: its rows are there
     if (want_open and has_open) or not (want_q6 or want_open or want_reg):
@@ -807,6 +818,17 @@ def missing_wrist_rows(problem, x, reg=False):
     if not exact_status(relaxed(problem), x)[0]:
         return none
     return (want_q6, want_open, want_reg) if reg else (want_q6, want_open)
+
+
+def _sliver(robot, q, event, has_q6):
+    """Whether the plain close-pair rows of the joints a flip ``event`` swings (q4; q6 with its
+    rows) hold at ``q`` (the poses in the event's order) but for at most :data:`WRIST_SLIVER`: the
+    rows were there and all but held, so the flip is one they cannot see (next to a straight wrist),
+    not a phase that merely stopped short of them."""
+    th = robot.theta_from_q(q[[event.a, event.b]])
+    joints = [j for j in event.joints if j == 3 or has_q6]
+    rows = (np.sin(th[0, 4]) * np.sin(th[1, 4]) * np.cos(th[1, joints] - th[0, joints]) - KAPPA) / WRIST_SCALE
+    return bool(rows.size) and bool(rows.min() >= -WRIST_SLIVER)
 
 
 def with_wrist_rows(problem, q6=False, open=False, reg=False):
