@@ -766,11 +766,11 @@ def missing_wrist_rows(problem, x, reg=False):
     step from one station to the next (the transfer wrist rows are there).
 
     With ``reg``: ``(q6, open, reg)``, ``reg`` the regularised close-pair rows
-    (:attr:`MotionPairs.wrist_reg`) when a close pair's flip is of a joint whose rows the problem
-    has (q4; q6 with its rows on) next to a straight wrist (``|sin theta5|`` under ``sin``
-    :data:`ct.FLIP_Q5` at an end): there the plain row ``u_a . u_b`` is about
-    ``sin theta5_a sin theta5_b`` times the cosine of the swing, so a phase may end with it
-    violated by a sliver that is a flip (:func:`_bend_weights`)."""
+    (:attr:`MotionPairs.wrist_reg`) when a close pair's flip (the check's: next to a straight
+    wrist) is of a joint whose rows the problem has (q4; q6 with its rows on) and those plain rows
+    hold there but for at most :data:`WRIST_SLIVER` (:func:`_sliver`): there the plain row
+    ``u_a . u_b`` is about ``sin theta5_a sin theta5_b`` times the cosine of the swing, so a phase
+    may end with it violated by a sliver that is a flip (:func:`_bend_weights`)."""
     from .problem import exact_status
 
     none = (False, False, False) if reg else (False, False)
