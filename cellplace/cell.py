@@ -38,6 +38,7 @@ from . import fileschema as fs
 from . import transforms as tf
 from .errors import InputError
 from .job import (
+    BALL_KEYS,
     REQUIRED_HINTS,
     VARIABLES,
     Job,
@@ -273,6 +274,9 @@ def cell_from_data(data, file="<job>", job_dir=None):
     # ``continuity`` (default true, as a job's): the whole cell one motion along ``order``
     # (docs/job-files.md, "Cells"); every station's Job carries the cell's value
     spec = read_optimize(of, **units)
+    sk = of.get("search")
+    for key in [k for k in BALL_KEYS if sk.value is not None and sk.has(k)]:  # the ball round is a job's
+        raise sk[key].error("not a cell's key (the ball round of optimize: search: is a job's only)")
     _check_cell_optimize(top, spec, robot, base2world, base_vars)
     if spec.objective not in CELL_OBJECTIVES:
         raise of["objective"].error(

@@ -171,6 +171,9 @@ OPTIMIZE = _object(
                 "candidates": {"type": "integer", "minimum": 1, "maximum": 1_000_000},
                 "seed": {"type": "integer", "minimum": 0},
                 "workers": {"type": "integer", "minimum": 1},
+                "ball_starts": {"type": "integer", "minimum": 0, "maximum": 64},
+                "ball_candidates": {"type": "integer", "minimum": 1, "maximum": 1_000_000},
+                "ball_rounds": {"type": "integer", "minimum": 0, "maximum": 16},
             }
         ),
         "table": {
@@ -300,7 +303,13 @@ CELL = _object(
                 },
                 "station_gap": _number(minimum=0, description="every two stations' footprints at least this far apart"),
                 # the global stage's budget, as a job's (workers: the starts on a process pool)
-                "search": _object(dict(OPTIMIZE["properties"]["search"]["properties"])),
+                "search": _object(
+                    {
+                        k: v
+                        for k, v in OPTIMIZE["properties"]["search"]["properties"].items()
+                        if not k.startswith("ball_")
+                    }
+                ),
             }
         ),
         "order": {

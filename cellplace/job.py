@@ -73,13 +73,21 @@ OBJECTIVES = ("nearest", "margin", "manipulability", "feasibility", "robust")
 SOLVERS = ("slsqp", "trust-constr")
 OPTIMIZE_KEYS = fs.keys(fs.OPTIMIZE)["allowed"]
 #: keys of ``optimize: search:`` (the global stage's budget) and their defaults
-SEARCH_KEYS = ("starts", "candidates", "seed", "workers")
+SEARCH_KEYS = ("starts", "candidates", "seed", "workers", "ball_starts", "ball_candidates", "ball_rounds")
+#: the keys of the ball round (``nearest``, a job's only: a cell's search has none)
+BALL_KEYS = ("ball_starts", "ball_candidates", "ball_rounds")
 #: the global stage's default budget (the values of cellplace.search, which imports later than job.py)
 DEFAULT_STARTS = 4
 DEFAULT_CANDIDATES = 2048
 #: largest ``search.candidates`` and ``search.starts`` accepted (time grows linearly with both)
 MAX_CANDIDATES = 1_000_000
 MAX_STARTS = 64
+#: the ball round's default budget (docs/search-and-continuity.md): starts per round, candidates
+#: per round, rounds at most
+DEFAULT_BALL_STARTS = 2
+DEFAULT_BALL_CANDIDATES = 2048
+DEFAULT_BALL_ROUNDS = 2
+MAX_BALL_ROUNDS = 16
 DEFAULT_OPERATION = "grasp"
 
 
@@ -88,12 +96,19 @@ class SearchSpec:
     """The global stage's budget (``optimize: search:``): ``starts`` distinct starts from
     the global stage besides C0 (0: the local method from C0 only), ``candidates`` box
     frames scored to choose them, ``seed`` of the candidate design, ``workers`` processes
-    for the local solves (1: in this process; results are the same for any number)."""
+    for the local solves (1: in this process; results are the same for any number).
+    The ball round of ``nearest`` (a job's; :func:`cellplace.optimize.multistart.optimize_global`):
+    up to ``ball_rounds`` rounds of ``ball_candidates`` frames inside the ball of the best
+    verified frame's distance around C0 and the local method from the best ``ball_starts``
+    distinct ones (0 starts or 0 rounds: no ball round)."""
 
     starts: int = DEFAULT_STARTS
     candidates: int = DEFAULT_CANDIDATES
     seed: int = 0
     workers: int = 1
+    ball_starts: int = DEFAULT_BALL_STARTS
+    ball_candidates: int = DEFAULT_BALL_CANDIDATES
+    ball_rounds: int = DEFAULT_BALL_ROUNDS
 
 
 @dataclass(frozen=True, eq=False)
@@ -586,7 +601,8 @@ def read_optimize(f, length=MM, angle=DEG):
 
 
 def read_search(f):
-    """Parse ``optimize: search:`` (``{starts, candidates, seed, workers}``, all optional) into a :class:`SearchSpec`."""
+    """Parse ``optimize: search:`` (``{starts, candidates, seed, workers, ball_starts, ball_candidates,
+    ball_rounds}``, all optional) into a :class:`SearchSpec`."""
     if f.value is None:
         return SearchSpec()
     f.mapping(allowed=set(SEARCH_KEYS))
@@ -596,6 +612,9 @@ def read_search(f):
         candidates=f.get("candidates", d.candidates).integer(minimum=1, maximum=MAX_CANDIDATES),
         seed=f.get("seed", d.seed).integer(minimum=0),
         workers=f.get("workers", d.workers).integer(minimum=1),
+        ball_starts=f.get("ball_starts", d.ball_starts).integer(minimum=0, maximum=MAX_STARTS),
+        ball_candidates=f.get("ball_candidates", d.ball_candidates).integer(minimum=1, maximum=MAX_CANDIDATES),
+        ball_rounds=f.get("ball_rounds", d.ball_rounds).integer(minimum=0, maximum=MAX_BALL_ROUNDS),
     )
 
 

@@ -56,6 +56,7 @@ from .virtual import solve_branch
 __all__ = [
     "DEFAULT_CANDIDATES",
     "DEFAULT_STARTS",
+    "ball_design",
     "box_frames",
     "candidate_design",
     "global_starts",
@@ -99,6 +100,9 @@ POLISH_STEP = 0.05
 #: about axis 1 into one chart (:func:`turned_candidates`), this far (rad) inside the stop
 TURN_PER_START = 16
 TURN_INSET = 0.02
+#: the ball round (``ball``): distinct basins at least this fraction of the ball's radius apart
+#: (when that is less than MIN_DISTANCE)
+BALL_SPREAD = 0.25
 
 
 # ----------------------------------------------------------------------------------------
@@ -296,6 +300,42 @@ def candidate_design(
         for c, i in enumerate(pos):
             P[:, var[i]] = b[i, 0] + U[:, c] * (b[i, 1] - b[i, 0])
     return np.vstack([p0[None], P])
+
+
+def ball_design(x0, var, radius, bounds=None, n_candidates=DEFAULT_CANDIDATES, seed=0, angle_scale=0.5):
+    """Candidate rows ``(M, k)`` of the free variables inside the weighted ball of ``radius`` (m)
+    around ``x0`` ``(k,)`` (C0's values), ``x0`` first: the ball round of ``nearest``
+    (:func:`cellplace.optimize.multistart.optimize_global`), where only frames nearer C0 than
+    the best verified one can improve it.
+
+    The other ``M - 1`` rows come from a scrambled Sobol sequence of seed ``seed`` with ``k + 1``
+    columns, uniform in the ball's volume: ``k`` columns through the normal quantile give the
+    direction, the last the radius ``radius u^(1/k)``; the weighted offsets (angles times
+    ``angle_scale``, as :func:`weighted_delta`) are divided back into the variables' units and the
+    rows clipped into ``bounds`` ``(k, 2)`` (None or +-inf: unbounded). Clipping moves a row
+    towards ``x0`` in every variable when ``x0`` lies inside the bounds, so every row stays in
+    the ball.
+    """
+    from scipy.special import ndtri
+
+    x0 = np.asarray(x0, dtype=float).reshape(-1)
+    var = [int(i) for i in var]
+    k = len(var)
+    n_candidates = max(1, int(n_candidates))
+    U = _sobol(k + 1, n_candidates - 1, seed)
+    if k == 0:
+        return np.zeros((n_candidates, 0))
+    eps = 0.5 / (1 << 30)  # keep the quantile finite at a Sobol coordinate of 0
+    g = ndtri(np.clip(U[:, :k], eps, 1 - eps))
+    norm = np.sqrt(np.sum(g * g, axis=1))
+    u = g / np.maximum(norm, 1e-300)[:, None]
+    r = float(radius) * U[:, k] ** (1.0 / k)
+    unit = np.where(np.asarray([j >= 3 for j in var]), float(angle_scale), 1.0)
+    X = x0 + (u * r[:, None]) / unit
+    if bounds is not None:
+        b = np.asarray(bounds, dtype=float).reshape(k, 2)
+        X = np.clip(X, b[:, 0], b[:, 1])
+    return np.vstack([x0[None], X])
 
 
 def _place_in_shell(P, U, robot, configuration, flange2box, world2base, var, b, finite):
@@ -536,6 +576,7 @@ def global_starts(
     slide=False,
     close=None,
     travel=None,
+    ball=None,
 ):
     """Starting points for the local optimiser: ``starts`` ``(S, k)`` and their ``scores`` ``(S,)``.
 
@@ -563,6 +604,11 @@ def global_starts(
     into one chart of joint 1 (:func:`turned_candidates`), and a box of at most
     :data:`MOTION_POLISH_POSES` poses is polished on all of them with the motion term, whose
     travel term has the bound ``travel`` (rad; default the optimiser's, :func:`score_candidates`).
+
+    ``ball`` (m): the ball round -- the design is :func:`ball_design` (``n_candidates`` rows inside
+    the weighted ball of that radius around C0, within the bounds) instead of
+    :func:`candidate_design`, turned candidates outside the ball are dropped, and distinct basins
+    are at least ``min(min_distance, BALL_SPREAD * ball)`` apart; every other step is the same.
     """
     p0 = np.asarray(p0, dtype=float).reshape(6)
     var = [int(i) for i in var]
@@ -584,10 +630,14 @@ def global_starts(
     motion = close is not None
     close = None if close is None else np.asarray(close, dtype=int).reshape(-1, 2)
 
-    P = candidate_design(p0, var, b, n_candidates, seed, robot, S, world2base, configuration=configuration)
-    X = P[:, var]
-    if b is not None:
-        X = np.clip(X, b[:, 0], b[:, 1])
+    if ball is None:
+        P = candidate_design(p0, var, b, n_candidates, seed, robot, S, world2base, configuration=configuration)
+        X = P[:, var]
+        if b is not None:
+            X = np.clip(X, b[:, 0], b[:, 1])
+    else:
+        X = ball_design(p0[var], var, ball, b, n_candidates, seed, angle_scale)
+        min_distance = min(min_distance, BALL_SPREAD * float(ball))
     wcp_box = (S @ robot.geometry.B6_inv)[:, :3, 3]
     sub = S[spread_subset(wcp_box, screen_poses)]
     x0 = p0[var]
@@ -601,6 +651,8 @@ def global_starts(
         turn = keep[np.lexsort((dist[keep], coarse[keep]))][: TURN_PER_START * n_starts]
         Xt = turned_candidates(robot, configuration, S, world2base, p0, var, X[turn], margins, b)
         dt = np.sqrt(np.sum(weighted_delta(Xt, x0, var, angle_scale) ** 2, axis=1))
+        if ball is not None:  # the ball round: only frames inside the ball can improve
+            Xt, dt = Xt[dt <= ball], dt[dt <= ball]
         Xk, dk = np.vstack([Xk, Xt]), np.concatenate([dk, dt])
     fine = scorer(S, close)(Xk)
     pick = select_starts(Xk, fine, var, angle_scale, n_starts, min_distance, tiebreak=dk)

@@ -123,15 +123,20 @@ def run_record(i, x, score, result, feasible=None, **more):
     }
 
 
-def search_starts(problem: Problem, budget: SearchSpec):
+def search_starts(problem: Problem, budget: SearchSpec, ball=None, ball_round=1):
     """The global stage for ``problem``: starts ``(S, k)`` (the layout's variables) and their
     scores ``(S,)`` (m^2 + rad^2; 0 = every pose feasible there), best first, without C0.
+
+    ``ball`` (m): the ball round ``ball_round`` (1, 2, ...) instead -- ``budget.ball_candidates``
+    frames inside the weighted ball of that radius around C0 (:func:`cellplace.search.ball_design`,
+    seed ``budget.seed + ball_round``), the best ``budget.ball_starts`` distinct ones.
 
     Needs the default layout (one :class:`BoxPose` block); ``(empty, empty)`` otherwise.
     """
     k = problem.n_vars
     blocks = [b for b in problem.layout.blocks if not b.per_pose]  # tool angles: see below
-    if budget.starts <= 0 or len(blocks) != 1 or not isinstance(blocks[0], BoxPose):
+    n_starts = budget.starts if ball is None else budget.ball_starts
+    if n_starts <= 0 or len(blocks) != 1 or not isinstance(blocks[0], BoxPose):
         return np.zeros((0, k)), np.zeros(0)
     box = blocks[0]
     X, scores = gs.global_starts(
@@ -144,11 +149,12 @@ def search_starts(problem: Problem, budget: SearchSpec):
         box.bounds,
         problem.angle_scale,
         problem.joint_margins(),
-        n_candidates=budget.candidates,
-        n_starts=budget.starts,
-        seed=budget.seed,
+        n_candidates=budget.candidates if ball is None else budget.ball_candidates,
+        n_starts=n_starts,
+        seed=budget.seed if ball is None else budget.seed + int(ball_round),
         close=None if problem.motion is None else problem.motion.close,  # one motion: the score sees it
         travel=None if problem.motion is None else problem.motion.travel,  # ... with the rows' travel bound
+        ball=ball,
     )
     if problem.layout.angles is not None:  # per-pose tool angles: scored at 0, then settled per start
         pad = np.zeros((X.shape[0], problem.layout.angles.size))
@@ -234,6 +240,65 @@ def _wide_pass(problem, solver, maxiter, runs, left, progress, travel=WIDE_TRAVE
             )
         )
     return out
+
+
+def _ball_rounds(problem, solver, maxiter, budget, runs, left, progress):
+    """The ball round of ``nearest``: ``(results, starts, scores, rounds)`` -- the local runs (in
+    order), their starts and scores, and one record per round (``radius``, ``candidates``,
+    ``starts``, ``seconds``, ``improved``).
+
+    A round needs a feasible verified run (``tolerant`` not False) among ``runs`` and those of
+    earlier rounds; with ``d*`` the best one's distance to C0, only a frame nearer than ``d*`` can
+    improve it, so :func:`search_starts` draws its candidates inside the weighted ball of radius
+    ``d*`` around C0 (scored as the global stage's, the motion included) and the local method runs
+    from the best ``budget.ball_starts`` distinct ones. Another round follows, in the ball of the
+    new ``d*``, only if this one found a nearer verified frame, up to ``budget.ball_rounds`` rounds
+    and while the time budget lasts. Each result is exact-checked as every run's; the caller ranks
+    it with the others (ties to the earlier run), so a round never makes the answer worse."""
+    out, starts, scores, rounds = [], [], [], []
+    if budget.ball_starts <= 0 or budget.ball_rounds <= 0:
+        return out, starts, scores, rounds
+
+    def best_distance():
+        ok = [r.distance for r in runs + out if r.feasible and r.tolerant is not False]
+        return min(ok) if ok else None
+
+    for n in range(1, budget.ball_rounds + 1):
+        d_star = best_distance()
+        if d_star is None or d_star <= 0 or (left() is not None and left() <= 0):
+            break
+        t0 = time.perf_counter()
+        X, sc = search_starts(problem, budget, ball=d_star, ball_round=n)
+        if budget.workers > 1 and len(X) > 1:
+            fn = functools.partial(_local, problem, solver, "nearest", maxiter, left())
+            res = gs.map_starts(fn, list(X), workers=budget.workers)
+        else:
+            res = []
+            for i, x in enumerate(X, start=1):
+                if left() is not None and left() <= 0:
+                    X, sc = X[: i - 1], sc[: i - 1]
+                    break
+                cb = None if progress is None else (lambda ph, it, v, i=i, n=n: progress(f"ball {n} {i} {ph}", it, v))
+                res.append(
+                    optimize(problem, solver, "nearest", maxiter, cb, report_tolerance=False, x0=x, max_seconds=left())
+                )
+        out += res
+        starts += list(X)
+        scores += [float(s) for s in sc]
+        new = best_distance()
+        improved = new is not None and round(new, 6) < round(d_star, 6)  # as rank compares distances
+        rounds.append(
+            {
+                "radius": float(d_star),
+                "candidates": int(budget.ball_candidates),
+                "starts": len(res),
+                "seconds": time.perf_counter() - t0,
+                "improved": bool(improved),
+            }
+        )
+        if not improved:
+            break
+    return out, starts, scores, rounds
 
 
 def _local(problem, solver, objective, maxiter, max_seconds, x0):
@@ -389,11 +454,30 @@ def _optimize_global(
             starts.append(runs[j].x)
             scores.append(None)
             wide_from.append(j)
+    ball_from = [None] * len(runs)
+    rounds = None
+    if skipped is None and objective == "nearest":  # the ball round: after the wide pass (its d* the best so far)
+        first_ball = len(runs)
+        res, bx, bs, rounds = _ball_rounds(problem, solver, maxiter, budget, runs, left, progress)
+        runs += res
+        starts += bx
+        scores += bs
+        wide_from += [None] * len(res)
+        for j, rec in enumerate(rounds, start=1):  # which round each run is of (rounds in order)
+            ball_from += [j] * rec["starts"]
+        if wide_travel is not None and any(r["improved"] for r in rounds):  # the wide pass from the ball's ends
+            for j, r in _wide_pass(problem, solver, maxiter, res, left, progress, wide_travel):
+                runs.append(r)
+                starts.append(res[j].x)
+                scores.append(None)
+                wide_from.append(first_ball + j)
+                ball_from.append(None)
     best_i = min(range(len(runs)), key=lambda i: (rank(runs[i]), i))
     best = runs[best_i]
     record = {
         **budget_record(budget, t_stage, skipped),
         "ball_proof": ball,
+        "ball_rounds": rounds,
         "chosen": int(best_i),
         "runs": [
             run_record(
@@ -403,6 +487,7 @@ def _optimize_global(
                 r,
                 params=[float(v) for v in problem.params(starts[i])],
                 **({} if wide_from[i] is None else {"wide_from": int(wide_from[i]), "travel": float(wide_travel)}),
+                **({} if ball_from[i] is None else {"ball_round": int(ball_from[i])}),
             )
             for i, r in enumerate(runs)
         ],
