@@ -543,7 +543,19 @@ def search_record(result):
         )
         if r.get("wide_from") is not None:  # the wide pass: a re-solve from that run's end (multistart)
             runs[-1].update(wide_from=r["wide_from"], travel_deg=round(float(rad_to_deg(r["travel"])), 9))
+        if r.get("ball_round") is not None:  # the ball round's run (multistart._ball_rounds)
+            runs[-1]["ball_round"] = r["ball_round"]
     out = {k: rec[k] for k in ("candidates", "starts_requested", "seed", "workers", "skipped", "chosen")}
+    if rec.get("ball_rounds"):  # the ball rounds (their seconds: in the record only)
+        out["ball_rounds"] = [
+            {
+                "radius_mm": round(float(m_to_mm(b["radius"])), 6),
+                "candidates": b["candidates"],
+                "starts": b["starts"],
+                "improved": b["improved"],
+            }
+            for b in rec["ball_rounds"]
+        ]
     out["certificate"] = rec.get("certificate")  # cellplace.certificates' record (SI numbers) or None
     out["runs"] = runs  # their seconds, the global stage's and the proof's: under "timing"
     return out

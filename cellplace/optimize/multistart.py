@@ -242,6 +242,15 @@ def _wide_pass(problem, solver, maxiter, runs, left, progress, travel=WIDE_TRAVE
     return out
 
 
+def _nearer(result, best):
+    """Whether ``result`` is a verified frame nearer C0 than ``best`` by :func:`rank`'s distance (to
+    1 um): a ball round's run is chosen only then (an equal distance with a larger margin is not
+    reason enough to leave the usual runs' frame)."""
+    if not result.feasible or result.tolerant is False:
+        return False
+    return not best.feasible or round(result.distance, 6) < round(best.distance, 6)
+
+
 def _ball_rounds(problem, solver, maxiter, budget, runs, left, progress):
     """The ball round of ``nearest``: ``(results, starts, scores, rounds)`` -- the local runs (in
     order), their starts and scores, and one record per round (``radius``, ``candidates``,
@@ -260,7 +269,7 @@ def _ball_rounds(problem, solver, maxiter, budget, runs, left, progress):
         return out, starts, scores, rounds
 
     def best_distance():
-        ok = [r.distance for r in runs + out if r.feasible and r.tolerant is not False]
+        ok = [round(r.distance, 6) for r in runs + out if r.feasible and r.tolerant is not False]
         return min(ok) if ok else None
 
     for n in range(1, budget.ball_rounds + 1):
@@ -286,7 +295,7 @@ def _ball_rounds(problem, solver, maxiter, budget, runs, left, progress):
         starts += list(X)
         scores += [float(s) for s in sc]
         new = best_distance()
-        improved = new is not None and round(new, 6) < round(d_star, 6)  # as rank compares distances
+        improved = new < d_star  # to 1 um, as rank compares distances
         rounds.append(
             {
                 "radius": float(d_star),
@@ -455,7 +464,7 @@ def _optimize_global(
             scores.append(None)
             wide_from.append(j)
     ball_from = [None] * len(runs)
-    rounds = None
+    rounds, first_ball = None, None
     if skipped is None and objective == "nearest":  # the ball round: after the wide pass (its d* the best so far)
         first_ball = len(runs)
         res, bx, bs, rounds = _ball_rounds(problem, solver, maxiter, budget, runs, left, progress)
@@ -472,7 +481,11 @@ def _optimize_global(
                 scores.append(None)
                 wide_from.append(first_ball + j)
                 ball_from.append(None)
-    best_i = min(range(len(runs)), key=lambda i: (rank(runs[i]), i))
+    usual = len(runs) if first_ball is None else first_ball
+    best_i = min(range(usual), key=lambda i: (rank(runs[i]), i))
+    if usual < len(runs):  # the ball round's runs (and their wide re-solves) only for a nearer frame
+        nearer = [i for i in range(usual, len(runs)) if _nearer(runs[i], runs[best_i])]
+        best_i = min([best_i] + nearer, key=lambda i: (rank(runs[i]), i))
     best = runs[best_i]
     record = {
         **budget_record(budget, t_stage, skipped),
