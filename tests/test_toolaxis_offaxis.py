@@ -323,7 +323,8 @@ def test_the_global_stage_runs_with_the_angles_settled_per_start(make_job):
     for x in X:  # each start's angles are the reported ones at its frame
         np.testing.assert_allclose(x, problem.settle_angles(x), atol=1e-12)
     r = optimize_job(job, search=budget)
-    assert r.search["skipped"] is None and r.starts == 1 + X.shape[0]
+    usual = [x for x in r.search["runs"] if "ball_round" not in x and "wide_from" not in x]
+    assert r.search["skipped"] is None and len(usual) == 1 + X.shape[0] and r.starts == len(r.search["runs"])
 
 
 def test_wrap_of_free_angles():
