@@ -196,8 +196,8 @@ def test_wide_problem_keeps_its_bound_when_wrist_rows_come_on(tray):
 def test_no_wide_pass_when_the_best_end_is_free():
     """The gate (WIDE_ONLY_IF_BEST_BOUND): the staircase's best end (run 2, 1314.5 mm) is converged
     with its travel rows inactive, a local optimum with the wide rows too, so the farther salvaged end
-    (run 1) is not re-solved: no wide run, the same frame as with the gate off (whose wide run,
-    1452.4 mm, is not chosen)."""
+    (run 1) is not re-solved: no wide run, the same frame and the same other runs (the ball round's
+    included) as with the gate off, whose wide run (1452.4 mm) is not chosen."""
     job = load_job(ROOT / "jobs" / "staircase-puma560.yaml")
     problem = problem_from_job(job)
     r = _global(job)
@@ -206,22 +206,32 @@ def test_no_wide_pass_when_the_best_end_is_free():
     assert best["status"] == rs.CONVERGED and travel_used(problem, r.x) < TRAVEL - WIDE_ACTIVE
     off = patched(ms, {"WIDE_ONLY_IF_BEST_BOUND": False}, lambda: _global(job))
     assert [w["wide_from"] for w in off.search["runs"] if "wide_from" in w] == [1]
-    assert np.array_equal(off.x, r.x) and off.search["chosen"] == r.search["chosen"]
-    untimed = [[{k: v for k, v in w.items() if k != "seconds"} for w in x.search["runs"]] for x in (off, r)]
-    assert untimed[0][: len(untimed[1])] == untimed[1]  # the same runs before it
+    assert np.array_equal(off.x, r.x)
+
+    def others(x):  # the runs but the wide one, without their position and time
+        return [
+            {k: v for k, v in w.items() if k not in ("start", "seconds")}
+            for w in x.search["runs"]
+            if "wide_from" not in w
+        ]
+
+    assert others(off) == others(r)
 
 
 def test_wide_pass_still_re_solves_a_farther_end_when_the_best_end_binds():
-    """A run the gate must not cut: hard job 31 (KR 6 R700 sixx, six free), whose best end (1315.5 mm)
-    has its travel rows at the bound, so both ends are re-solved, and the one from the farther end
-    (the third start's) wins, 1260.9 mm."""
-    job = _hard_job(31)
+    """A run the gate must not cut: hard job 28 (IRB 1200, 270 poses, x y z a), whose best end
+    (1481.3 mm) did not converge (a salvaged frame, bound), so both ends are re-solved, and the one
+    from the farther end (1485.3 mm) wins, 1467.4 mm (the ball round finds nothing nearer)."""
+    job = _hard_job(28)
     r = optimize_job(job, report_tolerance=False)
     runs = r.search["runs"]
     chosen = runs[r.search["chosen"]]
     assert r.feasible and "wide_from" in chosen
-    plain = [w for w in runs if "wide_from" not in w and w["feasible"]]
+    plain = [w for w in runs if "wide_from" not in w and "ball_round" not in w and w["feasible"]]
     best = min(plain, key=lambda w: w["distance"])
+    assert best["status"] != rs.CONVERGED
     assert chosen["wide_from"] != best["start"]  # from the farther end
-    assert chosen["distance"] < best["distance"] - 0.01  # 1315.5 -> 1260.9 mm
-    assert sorted(w["wide_from"] for w in runs if "wide_from" in w) == sorted([best["start"], chosen["wide_from"]])
+    assert runs[chosen["wide_from"]]["distance"] > best["distance"]
+    assert chosen["distance"] < best["distance"] - 0.01  # 1481.3 -> 1467.4 mm
+    wide = sorted(w["wide_from"] for w in runs if "wide_from" in w and "ball_round" not in runs[w["wide_from"]])
+    assert wide == sorted([best["start"], chosen["wide_from"]])
