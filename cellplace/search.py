@@ -314,7 +314,9 @@ def ball_design(x0, var, radius, bounds=None, n_candidates=DEFAULT_CANDIDATES, s
     ``angle_scale``, as :func:`weighted_delta`) are divided back into the variables' units and the
     rows clipped into ``bounds`` ``(k, 2)`` (None or +-inf: unbounded). Clipping moves a row
     towards ``x0`` in every variable when ``x0`` lies inside the bounds, so every row stays in
-    the ball.
+    the ball; ``x0`` may lie outside them (absolute bounds), and then its row is clipped too (as
+    :func:`candidate_design`'s) and the rows clipping moved out of the ball are dropped (``M`` is
+    then fewer than ``n_candidates``).
     """
     from scipy.special import ndtri
 
@@ -331,11 +333,14 @@ def ball_design(x0, var, radius, bounds=None, n_candidates=DEFAULT_CANDIDATES, s
     u = g / np.maximum(norm, 1e-300)[:, None]
     r = float(radius) * U[:, k] ** (1.0 / k)
     unit = np.where(np.asarray([j >= 3 for j in var]), float(angle_scale), 1.0)
-    X = x0 + (u * r[:, None]) / unit
+    X = np.vstack([x0[None], x0 + (u * r[:, None]) / unit])
     if bounds is not None:
         b = np.asarray(bounds, dtype=float).reshape(k, 2)
         X = np.clip(X, b[:, 0], b[:, 1])
-    return np.vstack([x0[None], X])
+        if np.any((x0 < b[:, 0]) | (x0 > b[:, 1])):  # C0 outside the bounds: clipping can leave the ball
+            d = np.sqrt(np.sum(((X[1:] - x0) * unit) ** 2, axis=1))
+            X = np.vstack([X[:1], X[1:][d <= float(radius)]])
+    return X
 
 
 def _place_in_shell(P, U, robot, configuration, flange2box, world2base, var, b, finite):

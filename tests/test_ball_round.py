@@ -76,6 +76,23 @@ def test_ball_design_is_seeded_and_clipped_into_the_bounds():
     assert np.any(a[:, 0] == 0.3) and np.any(a[:, 2] == 0.35)  # the ball crosses those bounds: clipped
 
 
+def test_ball_design_with_c0_outside_the_bounds_stays_in_the_ball_and_the_bounds():
+    """C0 may lie outside the bounds (absolute bounds; 19 of the 64 hard jobs): clipping then can move
+    a row out of the ball (towards the bounds, away from C0), and C0's own row must be clipped as the
+    global stage's design clips it. Every row is within the bounds and within ``radius`` of C0, the
+    first is C0 clipped into the bounds; with C0 inside the bounds nothing is dropped."""
+    var = [0, 1, 3]
+    x0 = np.array([0.85, -0.2, 0.3])
+    bounds = np.array([[-0.4, 0.4], [-np.inf, np.inf], [-1.0, 1.0]])
+    X = gs.ball_design(x0, var, 0.9, bounds, 512, seed=1)
+    assert np.array_equal(X[0], np.clip(x0, bounds[:, 0], bounds[:, 1]))
+    assert np.all(X >= bounds[:, 0]) and np.all(X <= bounds[:, 1])
+    assert np.all(_weighted(X, x0, var, 0.5) <= 0.9 * (1 + 1e-12))
+    assert 1 < len(X) < 512  # the ball reaches 0.5 m into the bounds: some rows, not all
+    inside = np.array([0.2, -0.2, 0.3])
+    assert len(gs.ball_design(inside, var, 0.9, bounds, 512, seed=1)) == 512
+
+
 def test_ball_stage_starts_lie_in_the_ball_and_score_as_the_global_stage():
     """search_starts with ``ball``: its scored candidates come from the ball (the turned ones outside
     it dropped); the starts' scores are the global stage's score of the start (the motion included)."""
