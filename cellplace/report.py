@@ -92,7 +92,10 @@ def result_job_yaml(job, result, out_dir, stamp=None):
 
 
 def _run_label(r):
-    """A search run's label: its start number, or for the wide pass the run it re-solved from."""
+    """A search run's label: its start number, for the wide pass the run it re-solved from, for the
+    ball round its round."""
+    if r.get("ball_round") is not None:
+        return f"{r['start']} (ball round {r['ball_round']})"
     if r.get("wide_from") is None:
         return str(r["start"])
     return f"{r['start']} (from {r['wide_from']}'s end, travel {r['travel_deg']:.0f}°)"
@@ -235,6 +238,13 @@ def report_markdown(job, result, before, after, configurations=None, plot_files=
             )
         )
         L.append("")
+        for n, b in enumerate(rec.get("ball_rounds") or [], start=1):  # the ball round (multistart._ball_rounds)
+            L.append(
+                f"Ball round {n}: {b['candidates']} candidate frames within {_f(b['radius_mm'], 1)} mm of C0 (the "
+                f"best verified distance before it: only a nearer frame can improve it), {b['starts']} start(s): "
+                + ("found a nearer verified frame." if b["improved"] else "found none nearer.")
+            )
+            L.append("")
     L.extend(_tolerance_lines(result, after))
     if not result.feasible:
         L.append("## Poses still failing")

@@ -244,3 +244,22 @@ def test_a_cells_search_has_no_ball_keys():
     with pytest.raises(InputError) as err:
         parse_cell(yaml.safe_dump(data), job_dir=JOBS)
     assert "search.ball_rounds" in str(err.value) and "a job's only" in str(err.value)
+
+
+def test_the_report_names_the_ball_rounds_and_their_runs(job41):
+    """report.md's starts table: a designer sees which runs are the ball round's (their round) and,
+    under the table, each round's ball (radius, candidates, starts, whether it found a nearer frame);
+    without ball rounds (ball_rounds: 0) no such line."""
+    from cellplace.report import report_markdown
+
+    job, plain, ball = job41
+    before = check(job)
+    text = report_markdown(job, ball, before, check(job, ball.frame), timing=False)
+    rounds = ball.search["ball_rounds"]
+    first = search_record(ball)["runs"][[r.get("ball_round") for r in ball.search["runs"]].index(1)]["start"]
+    assert f"| {first} (ball round 1) |" in text
+    assert f"Ball round 1: {rounds[0]['candidates']} candidate frames within {rounds[0]['radius'] * 1e3:.1f} mm" in text
+    assert text.count("Ball round ") == len(rounds)
+    assert ("a nearer verified frame" in text) == any(r["improved"] for r in rounds)
+    off = report_markdown(job, plain, before, check(job, plain.frame), timing=False)
+    assert "ball round" not in off.lower()
