@@ -246,7 +246,9 @@ def test_regularised_rows_derivatives_in_the_joints_through_straight(wall):
 
 def test_regularised_rows_with_a_tolerance(wall, results):
     """Under a requested tolerance the rows keep the allowances ``A_a B_b + B_a A_b + A_a A_b`` off
-    ``u_a . u_b`` (held fixed) before the weights; the Jacobian is the plain row's (as the plain rows')."""
+    ``u_a . u_b`` (held fixed) before the weights; the Jacobian is that of the row with the allowances
+    held fixed (central differences; as the plain rows' is), not the row's without them: the weights
+    move with the frame, so ``d((dot - allow) w_a w_b)`` has the allowances' share ``-allow d(w_a w_b)``."""
     problem = with_wrist_rows(problem_from_job(wall), reg=True)
     res = problem.evaluate(results["plain"].x)[0]
     n = problem.n_poses
@@ -259,7 +261,21 @@ def test_regularised_rows_with_a_tolerance(wall, results):
     w = 1 / np.sqrt(B**2 + WRIST_EPS**2)
     want = g0[blk] - (A[a] * B[b] + B[a] * A[b] + A[a] * A[b]) * w[a] * w[b]
     np.testing.assert_allclose(g1[blk], want, rtol=1e-12, atol=1e-15)
-    np.testing.assert_array_equal(J1, J0)
+    x = results["plain"].x
+    h = 1e-7
+    fd = np.empty((blk.stop - blk.start, x.size))
+    for i in range(x.size):
+        e = np.zeros(x.size)
+        e[i] = h
+        rp, rm = (problem.evaluate(x + s * e, derivatives=False, reference=res.q)[0] for s in (1, -1))
+        gp = continuity_rows(problem, rp, derivatives=False, wrist_allow=(A, B))[0][blk]
+        gm = continuity_rows(problem, rm, derivatives=False, wrist_allow=(A, B))[0][blk]
+        fd[:, i] = (gp - gm) / (2 * h)
+    np.testing.assert_allclose(J1[blk], fd, rtol=1e-5, atol=1e-6 * max(1.0, np.abs(fd).max()))
+    assert np.abs(J1[blk] - J0[blk]).max() > 1e-3  # the allowances' share of the weights' derivative
+    rest = np.ones(J0.shape[0], dtype=bool)
+    rest[blk] = False
+    np.testing.assert_array_equal(J1[rest], J0[rest])  # the other blocks as without the tolerance
     assert KAPPA == 0.0
 
 

@@ -544,10 +544,10 @@ def continuity_rows(problem, res, derivatives=True, allow=None, rows=None, wrist
     u, s5, c5, cj, sj = _bend_vectors(theta, wj)  # u (N, J, 2)
     dot = np.einsum("eji,eji->je", u[a], u[b])  # (J, E): rows in (joint, pair) order
     eps = _wrist_eps(pairs)
-    plain = dot - KAPPA  # (the regularised rows' Jacobian: of the row without the allowances)
     if wrist_allow is not None:  # a frame error's worst case (tolerance), held fixed
         for j, (A, B) in enumerate(_wrist_allowances(wrist_allow, wj, allow, _theta_map(r))):
             dot[j] = dot[j] - (A[a] * B[b] + B[a] * A[b] + A[a] * A[b])
+    plain = dot - KAPPA  # (the regularised rows' Jacobian: of the row with the allowances held fixed)
     if eps:  # the regularised rows: (u_a . u_b - KAPPA) w_a w_b
         w = _bend_weights(s5[:, 0], c5[:, 0], eps)
         gs.append(((dot - KAPPA) * (w[a] * w[b])).ravel())
