@@ -316,8 +316,23 @@ def read_frame(f, default=None, length=MM, angle=DEG):
     return tf.frame_from_xyzabc(xyz, abc)
 
 
+#: file names of robot descriptions that are not robot files: `cellplace robot import` makes one
+_IMPORTABLE = (".urdf", ".xacro")
+
+
 def _read_robot(f, job_dir):
     spec = f.string()
+    if spec.lower().endswith(_IMPORTABLE):  # a URDF/xacro is imported once, not read by the loader
+        name = Path(spec).name
+        stem = name
+        for suffix in (".xacro", ".urdf"):  # case kept: arm.URDF -> arm.yaml
+            stem = stem[: -len(suffix)] if stem.lower().endswith(suffix) else stem
+        stem = stem or "robot"
+        raise f.error(
+            f"'{key_text(spec)}': a URDF or xacro file is not a robot file; make one from it first:"
+            f" cellplace robot import {key_text(spec)} --out {stem}.yaml, then robot: {stem}.yaml"
+            " (docs/robot-import.md)"
+        )
     try:
         return spec, load_robot(spec, relative_to=job_dir)
     except InputError as err:
