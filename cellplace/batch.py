@@ -516,8 +516,11 @@ def _tolerance_text(result, after):
     if doc is None:
         return None
     parts = []
-    if "held_mm" in doc:
-        parts.append(f"\u00b1{doc['held_mm']:.3f} mm / \u00b1{doc['held_deg']:.4f} deg")
+    if "held_mm" in doc and doc["held_mm"] == 0.0 and doc["beyond_mm"] == 0.0:
+        parts.append("none")  # fails at the frame itself: not a "±0.000 mm" that reads as measured
+    elif "held_mm" in doc:
+        at_most = "\u2265 " if doc["beyond_mm"] is None else ""  # the bisection's ceiling: it may hold more
+        parts.append(f"{at_most}\u00b1{doc['held_mm']:.3f} mm / \u00b1{doc['held_deg']:.4f} deg")
     if "requested" in doc:
         parts.append("requested " + ("held" if doc["requested"]["held"] else "NOT held"))
     return ", ".join(parts)

@@ -352,12 +352,19 @@ def _tolerance_lines(result, after):
     )
     L.append("")
     rows = []
-    if "held_mm" in doc:
+    if "held_mm" in doc and doc["held_mm"] == 0.0 and doc["beyond_mm"] == 0.0:  # fails with no error at all
+        fails = after is not None and not (after.all_feasible and (after.continuous or not after.motion_required))
+        why = "the frame itself does not check" if fails else "it fails at the frame itself"
+        rows.append(["uniform tolerance held", f"none: {why}"])  # not a "±0.000 mm" that reads as measured
+        if doc["first_failure"] is not None:
+            rows.append(["fails at", fail(doc["first_failure"])])
+    elif "held_mm" in doc:
+        ceiling = "" if doc["beyond_mm"] is not None else "; the most looked for: it may hold more"
         rows.append(
             [
                 "uniform tolerance held",
                 f"±{_f(doc['held_mm'], 3)} mm in x, y, z with ±{_f(doc['held_deg'], 4)} deg in a, b, c "
-                f"({_f(doc['deg_per_mm'], 3)} deg per mm)",
+                f"({_f(doc['deg_per_mm'], 3)} deg per mm{ceiling})",
             ]
         )
         rows.append(["first failure beyond it", fail(doc["first_failure"])])

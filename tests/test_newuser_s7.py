@@ -7,12 +7,16 @@ bisection's ceiling that read as a measured figure, a JSON Schema whose errors b
 wrong keys, and export files that differed between two runs.
 """
 
+import json
 import textwrap
 
 import pytest
 from click.testing import CliRunner
+from conftest import JOBS
 
 from cellplace.cli import cli
+
+PLATE = JOBS / "plate-96-kr6.yaml"  # its frame holds the bisection's ceiling, 100 mm
 
 
 def run(*args):
@@ -68,3 +72,80 @@ def test_a_cell_with_a_urdf_robot_gets_the_same_message(tmp_path):
         """,
     )
     one_line_error(run("check", job), "robot:", "cellplace robot import irb120_3_58.urdf --out")
+
+
+#: a rack far out of reach: the bounds keep it 2 m from axis 1 (proved infeasible at once)
+FAR = """\
+robot: kuka-kr6-r700-sixx
+tool: {xyz: [0, 0, 150]}
+box: {layout: grid, counts: [2, 3], spacing: [20, 20]}
+tcp2slot: {abc: [0, 180, 0]}
+frame: {xyz: [3000, 0, 0]}
+optimize:
+  variables: [x, y]
+  bounds: {x: [2000, 3000], y: [-400, 400]}
+  search: {starts: 0}
+"""
+
+
+# ---------------------------------------------------------------------------- the tolerance line
+
+
+def test_optimize_says_no_tolerance_when_its_best_frame_does_not_check(tmp_path):
+    """``check`` says "tolerance held: none (the frame itself does not check)" at such a
+    frame; ``optimize`` printed "+-0.000 mm ...; first failure beyond it: (1,2) reach", a
+    figure that reads as measured. Both now say the same, with the pose that fails."""
+    job = write(tmp_path, FAR)
+    r = run("optimize", job, "--no-timing", "--out", tmp_path / "out", "--no-plots")
+    assert r.exit_code == 1, r.output
+    line = next(ln for ln in r.stdout.splitlines() if ln.startswith("tolerance held"))
+    assert line.startswith("tolerance held: none (the frame itself does not check: ")
+    assert "+-0.000" not in line and "reach" in line
+    doc = json.loads(run("optimize", job, "--json", "--no-timing").stdout)
+    assert doc["tolerance"]["held_mm"] == 0.0 and doc["tolerance"]["beyond_mm"] == 0.0  # the JSON is unchanged
+    report = (tmp_path / "out" / "report.md").read_text(encoding="utf-8")
+    assert "| uniform tolerance held | none: the frame itself does not check |" in report
+    assert "±0.000 mm" not in report
+
+
+def test_batch_table_says_none_for_frames_that_do_not_check(tmp_path):
+    """The batch table's column showed "±0.000 mm / ±0.0000 deg" for every infeasible job."""
+    far = write(tmp_path, FAR, "far.yaml")
+    r = run("check", far, JOBS / "paper-5x6.yaml", PLATE, "--jobs", "1")
+    assert r.exit_code == 1, r.output
+    rows = {ln.split()[0]: ln for ln in r.stdout.splitlines() if ".yaml " in ln}
+    for name in ("far.yaml", "paper-5x6.yaml"):
+        row = next(v for k, v in rows.items() if k.endswith(name))
+        assert "±0.000" not in row and " NO " in row and " none " in row, row
+
+
+def test_a_tolerance_at_the_ceiling_says_it_may_hold_more():
+    """The bisection looks no further than ±100 mm: "+-100.000 mm" read as a measurement."""
+    r = run("check", PLATE, "--max-rows", "1")
+    assert r.exit_code == 0, r.output
+    line = next(ln for ln in r.stdout.splitlines() if ln.startswith("tolerance held"))
+    assert line.startswith("tolerance held: +-100.000 mm")
+    assert "the most looked for" in line
+    doc = json.loads(run("check", PLATE, "--json").stdout)
+    assert doc["tolerance"]["beyond_mm"] is None and doc["tolerance"]["held_mm"] == 100.0
+    batch = run("check", PLATE, JOBS / "paper-5x6.yaml", "--jobs", "1")
+    row = next(ln for ln in batch.stdout.splitlines() if "plate-96-kr6.yaml" in ln)
+    assert "≥ ±100.000 mm" in row, row
+
+
+def test_a_measured_tolerance_keeps_its_plain_line(tmp_path):
+    """Not at the ceiling, not failing at zero error: the line is as before."""
+    job = write(
+        tmp_path,
+        """\
+        robot: kuka-kr6-r700-sixx
+        tool: {xyz: [0, 0, 150]}
+        box: {layout: grid, counts: [2, 3], spacing: [20, 20]}
+        tcp2slot: {abc: [0, 180, 0]}
+        frame: {xyz: [400, -100, 0]}
+        """,
+    )
+    r = run("check", job)
+    line = next(ln for ln in r.stdout.splitlines() if ln.startswith("tolerance held"))
+    assert line.startswith("tolerance held: +-") and "first failure beyond it: (" in line
+    assert "most looked for" not in line and "does not check" not in line

@@ -425,10 +425,17 @@ def print_tolerance(result, after):
         what = f"joint {f['joint']}" if f["joint"] else f["what"]
         return f"; first failure beyond it: {f.get('label', f['pose'])} {what}"
 
-    if "held_mm" in doc:
+    if "held_mm" in doc and doc["held_mm"] == 0.0 and doc["beyond_mm"] == 0.0:  # fails with no error at all
+        f = doc["first_failure"]
+        what = "" if f is None else fail(f).replace("; first failure beyond it:", ":")
+        fails = after is not None and not (after.all_feasible and (after.continuous or not after.motion_required))
+        why = "the frame itself does not check" if fails else "it fails at the frame itself"
+        click.echo(f"tolerance held: none ({why}{what})")  # not a "+-0.000 mm" that reads as measured
+    elif "held_mm" in doc:
+        ceiling = "" if doc["beyond_mm"] is not None else "; the most looked for: it may hold more"
         click.echo(
             f"tolerance held: +-{doc['held_mm']:.3f} mm in xyz with +-{doc['held_deg']:.4f} deg in abc "
-            f"({doc['deg_per_mm']:g} deg/mm; exact check at corners and samples){fail(doc['first_failure'])}"
+            f"({doc['deg_per_mm']:g} deg/mm; exact check at corners and samples{ceiling}){fail(doc['first_failure'])}"
         )
     if "requested" in doc:
         req = doc["requested"]
