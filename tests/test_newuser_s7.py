@@ -8,6 +8,7 @@ wrong keys, and export files that differed between two runs.
 """
 
 import json
+import re
 import textwrap
 
 import pytest
@@ -149,3 +150,32 @@ def test_a_measured_tolerance_keeps_its_plain_line(tmp_path):
     line = next(ln for ln in r.stdout.splitlines() if ln.startswith("tolerance held"))
     assert line.startswith("tolerance held: +-") and "first failure beyond it: (" in line
     assert "most looked for" not in line and "does not check" not in line
+
+
+# ---------------------------------------------------------------------------- export's date
+
+
+@pytest.mark.parametrize("source", ["plate-96-kr6.yaml", "cell-2-stations-fixed-base.yaml"])
+def test_export_writes_the_same_bytes_twice_and_dates_them_with_stamp(tmp_path, source):
+    """``optimize --export`` writes "generated: not stamped" unless --stamp (two runs, the
+    same bytes, as the README promises for CI); ``cellplace export`` always wrote the time
+    of the run, so every export of an unchanged job differed. It now takes --stamp too."""
+    job = JOBS / source
+    if source.startswith("cell"):  # its start frames do not check: export its optimum
+        out = tmp_path / "opt"
+        assert run("optimize", job, "--out", out, "--no-plots", "--no-timing").exit_code == 0
+        job = out
+    first, second, stamped = (tmp_path / n for n in ("a", "b", "c"))
+    for folder in (first, second):
+        r = run("export", job, "--format", "krl", "--out", folder)
+        assert r.exit_code == 0, r.output
+    names = sorted(p.name for p in first.iterdir())
+    assert names and names == sorted(p.name for p in second.iterdir())
+    for name in names:
+        text = (first / name).read_text(encoding="utf-8")
+        assert text == (second / name).read_text(encoding="utf-8")
+        assert "; generated: not stamped (export --stamp adds the date)" in text
+    assert run("export", job, "--format", "krl", "--out", stamped, "--stamp").exit_code == 0
+    for name in names:
+        text = (stamped / name).read_text(encoding="utf-8")
+        assert re.search(r"^; generated: \d{4}-\d\d-\d\dT\d\d:\d\d:\d\dZ$", text, re.M), name

@@ -19,7 +19,12 @@ FORMAT_CHOICES = ("krl", "rapid", "fanuc", "staubli", "robodk", "json")
 @config_option(help="configuration 0..7 or a name (e.g. front-up-noflip); default: the job's")
 @click.option("--format", "fmt", required=True, type=click.Choice(FORMAT_CHOICES), help="the controller's file format")
 @out_option("folder to write the files into (default: the current folder); written whole or not at all")
-def command(source, frame, config, fmt, out_dir):
+@click.option(
+    "--stamp",
+    is_flag=True,
+    help="put the date (UTC) into the files' headers; without it two exports of a job write the same bytes",
+)
+def command(source, frame, config, fmt, out_dir, stamp):
     """Write controller files for the box frame: KUKA KRL, ABB RAPID, FANUC LS, Stäubli VAL3, RoboDK CSV or JSON.
 
     RESULT is an 'optimize --out' folder (its result.yaml), JOB a job YAML. Every pose
@@ -28,7 +33,8 @@ def command(source, frame, config, fmt, out_dir):
     to the world and to the robot base), the tool and, per pose in visiting order, the
     Cartesian target relative to the box with the vendor's configuration data and the
     joint values. Each file's header says what is not verified; the conventions and their
-    sources are in docs/conventions.md. Exit code 0, or 2 for bad input.
+    sources are in docs/conventions.md. No date unless --stamp: two exports of an unchanged
+    job write the same bytes. Exit code 0, or 2 for bad input.
 
     A cell (a cell's 'optimize --out' folder or its job, stations:) is exported
     at its base and station frames, each station in its configuration, only when
@@ -47,10 +53,12 @@ def command(source, frame, config, fmt, out_dir):
     from ... import export as ex  # the core only inside the function
     from ...cell import Cell, refuse_options
 
+    # no date unless asked for, as optimize --export: an unchanged job exports the same bytes
+    generated = None if stamp else "not stamped (export --stamp adds the date)"
     job = ex.load_source(source)
     if isinstance(job, Cell):  # a cell (stations:): each station at its own frame, in its configuration
         refuse_options(job, frame=frame, config=config)
-        files = ex.export_cell(job, fmt)
+        files = ex.export_cell(job, fmt, generated=generated)
     else:
-        files = ex.export(job, fmt, box2world=frame, configuration=config)
+        files = ex.export(job, fmt, box2world=frame, configuration=config, generated=generated)
     echo_written(ex.write(files, out_dir or "."))
