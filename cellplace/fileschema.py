@@ -380,8 +380,21 @@ def schema(table):
 
 
 def job_schema():
-    """The JSON Schema of a job file: a classic job (one box) or a cell job (``stations:``)."""
-    return {"$schema": DRAFT, "title": "cellplace job file", "oneOf": [copy.deepcopy(JOB), copy.deepcopy(CELL)]}
+    """The JSON Schema of a job file: a classic job (one box) or a cell job (``stations:``).
+
+    The two are told apart by ``stations`` (``if``/``then``/``else`` over ``$defs/job`` and
+    ``$defs/cell``), not by a ``oneOf``: with a ``oneOf`` a validator reports a typo such as
+    ``tcp2slots`` against the branch it does not belong to ("'bounds', 'variables' were
+    unexpected", the cell's optimize section), with the discriminator against the file's own.
+    """
+    return {
+        "$schema": DRAFT,
+        "title": "cellplace job file",
+        "$defs": {"job": copy.deepcopy(JOB), "cell": copy.deepcopy(CELL)},
+        "if": {"type": "object", "required": ["stations"]},
+        "then": {"$ref": "#/$defs/cell"},
+        "else": {"$ref": "#/$defs/job"},
+    }
 
 
 def robot_schema():

@@ -180,7 +180,7 @@ def test_schema_takes_both_entry_forms():
         ([3], False),
     ):
         doc = dict(base, order=order)
-        errors = list(jsonschema.Draft202012Validator(schema["oneOf"][1]).iter_errors(doc))
+        errors = list(jsonschema.Draft202012Validator(schema["$defs"]["cell"]).iter_errors(doc))
         order_errors = [e for e in errors if list(e.absolute_path)[:1] == ["order"]]
         assert (not order_errors) == ok, (order, [e.message for e in order_errors])
 

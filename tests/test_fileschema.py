@@ -41,7 +41,7 @@ def test_tables_repeat_the_loaders_constants():
     assert fs.LAYOUTS == job_module.LAYOUTS and fs.VARIABLES == job_module.VARIABLES
     assert fs.OBJECTIVES == job_module.OBJECTIVES and fs.SOLVERS == job_module.SOLVERS
     assert set(fs.LENGTH_UNITS) == set(units.LENGTH_UNITS) and set(fs.ANGLE_UNITS) == set(units.ANGLE_UNITS)
-    assert job_module.JOB_KEYS == set(fs.job_schema()["oneOf"][0]["properties"])  # [1]: the cell job
+    assert job_module.JOB_KEYS == set(fs.job_schema()["$defs"]["job"]["properties"])  # ["cell"]: the cell job
     assert robot.ROBOT_KEYS == set(fs.robot_schema()["properties"])
 
 

@@ -179,3 +179,45 @@ def test_export_writes_the_same_bytes_twice_and_dates_them_with_stamp(tmp_path, 
     for name in names:
         text = (stamped / name).read_text(encoding="utf-8")
         assert re.search(r"^; generated: \d{4}-\d\d-\d\dT\d\d:\d\d:\d\dZ$", text, re.M), name
+
+
+# ---------------------------------------------------------------------------- the JSON Schema
+
+
+@pytest.mark.parametrize(
+    "edit, path, fragment",
+    [
+        (("tcp2slot", "tcp2slots"), [], "'tcp2slots' was unexpected"),
+        (("variables", "varables"), ["optimize"], "'varables' was unexpected"),
+        (("frame", "frme"), [], "'frme' was unexpected"),
+    ],
+)
+def test_schema_errors_name_the_misspelt_key_of_a_job(edit, path, fragment):
+    """An editor shows the schema's best error. With a oneOf of job and cell, a misspelt
+    ``tcp2slots`` was reported as "'bounds', 'variables' were unexpected" in ``optimize``
+    (the cell branch's complaint); the job's own branch now decides."""
+    jsonschema = pytest.importorskip("jsonschema")
+    import yaml
+
+    from cellplace.fileschema import job_schema
+
+    data = yaml.safe_load((JOBS / "plate-96-kr6.yaml").read_text(encoding="utf-8"))
+    old, new = edit
+    holder = data["optimize"] if path == ["optimize"] else data
+    holder[new] = holder.pop(old)
+    best = jsonschema.exceptions.best_match(jsonschema.Draft202012Validator(job_schema()).iter_errors(data))
+    assert list(best.absolute_path) == path and fragment in best.message, (list(best.absolute_path), best.message)
+
+
+def test_schema_errors_name_the_misspelt_key_of_a_cell():
+    jsonschema = pytest.importorskip("jsonschema")
+    import yaml
+
+    from cellplace.fileschema import job_schema
+
+    data = yaml.safe_load((JOBS / "cell-3-stations.yaml").read_text(encoding="utf-8"))
+    data["stations"][1]["tcp2slots"] = data["stations"][1].pop("tcp2slot")
+    validator = jsonschema.Draft202012Validator(job_schema())
+    best = jsonschema.exceptions.best_match(validator.iter_errors(data))
+    assert list(best.absolute_path) == ["stations", 1] and "'tcp2slots' was unexpected" in best.message
+    assert not validator.is_valid([]) and not validator.is_valid("robot: x")  # not a mapping: refused
