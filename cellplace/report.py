@@ -195,7 +195,7 @@ def report_markdown(job, result, before, after, configurations=None, plot_files=
         ],
         ["worst joint margin", _worst_margin_md(after)],
         ["solver message", str(result.message)],
-        ["verdict", f"{verdict_key} ({n_starts} starts)"],
+        ["verdict", f"{verdict_key} ({n_starts} start{'' if n_starts == 1 else 's'})"],
     ]
     if timing:
         rows.append(["timing", f"{result.seconds:.3f} s"])
@@ -210,11 +210,17 @@ def report_markdown(job, result, before, after, configurations=None, plot_files=
     if rec is not None:
         L.append("## Starts (global stage)")
         L.append("")
-        note = f" Global stage skipped: {rec['skipped']}." if rec["skipped"] else ""
-        L.append(
-            f"{rec['candidates']} candidate frames scored (seed {rec['seed']}), up to {rec['starts_requested']} "
-            f"distinct starts besides C0, {rec['workers']} worker(s); the chosen start is marked.{note}"
-        )
+        if rec["skipped"]:  # nothing was scored: say so, not "2048 candidate frames scored"
+            L.append(
+                f"Global stage skipped: {rec['skipped']} (its budget: {rec['candidates']} candidate frames, seed "
+                f"{rec['seed']}, up to {rec['starts_requested']} distinct starts besides C0, {rec['workers']} "
+                "worker(s)); the chosen start is marked."
+            )
+        else:
+            L.append(
+                f"{rec['candidates']} candidate frames scored (seed {rec['seed']}), up to {rec['starts_requested']} "
+                f"distinct starts besides C0, {rec['workers']} worker(s); the chosen start is marked."
+            )
         L.append("")
         srows = []
         for r in rec["runs"]:

@@ -221,3 +221,35 @@ def test_schema_errors_name_the_misspelt_key_of_a_cell():
     best = jsonschema.exceptions.best_match(validator.iter_errors(data))
     assert list(best.absolute_path) == ["stations", 1] and "'tcp2slots' was unexpected" in best.message
     assert not validator.is_valid([]) and not validator.is_valid("robot: x")  # not a mapping: refused
+
+
+# ---------------------------------------------------------------------------- report.md wording
+
+
+def test_report_of_a_feasible_c0_says_the_search_was_skipped_not_scored(tmp_path):
+    """C0 feasible with ``nearest``: nothing can be nearer, so the global stage is skipped.
+    report.md said "2048 candidate frames scored ... Global stage skipped" and "feasible
+    (1 starts)"."""
+    job = write(
+        tmp_path,
+        """\
+        robot: kuka-kr6-r700-sixx
+        tool: {xyz: [0, 0, 150]}
+        box: {layout: grid, counts: [2, 3], spacing: [20, 20]}
+        tcp2slot: {abc: [0, 180, 0]}
+        frame: {xyz: [400, -100, 0]}
+        optimize: {variables: [x, y]}
+        """,
+    )
+    out = tmp_path / "out"
+    r = run("optimize", job, "--out", out, "--no-plots", "--no-timing")
+    assert r.exit_code == 0, r.output
+    report = (out / "report.md").read_text(encoding="utf-8")
+    assert "| verdict | feasible (1 start) |" in report
+    assert "candidate frames scored" not in report
+    assert "Global stage skipped: C0 is feasible" in report and "its budget: 2048 candidate frames" in report
+    other = run("optimize", JOBS / "paper-5x6.yaml", "--out", tmp_path / "paper", "--no-plots", "--no-timing")
+    assert other.exit_code == 0
+    paper = (tmp_path / "paper" / "report.md").read_text(encoding="utf-8")
+    assert "2048 candidate frames scored (seed 0)" in paper and "Global stage skipped" not in paper
+    assert "| verdict | feasible (5 starts) |" in paper
