@@ -253,3 +253,45 @@ def test_report_of_a_feasible_c0_says_the_search_was_skipped_not_scored(tmp_path
     paper = (tmp_path / "paper" / "report.md").read_text(encoding="utf-8")
     assert "2048 candidate frames scored (seed 0)" in paper and "Global stage skipped" not in paper
     assert "| verdict | feasible (5 starts) |" in paper
+
+
+# ---------------------------------------------------------------------------- an optimum on the edge
+
+
+EDGE = """\
+robot: kuka-kr6-r700-sixx
+tool: {xyz: [0, 0, 150]}
+box: {layout: grid, counts: [2, 3], spacing: [20, 20]}
+tcp2slot: {abc: [0, 180, 0]}
+frame: {xyz: [900, -100, 0]}
+optimize: {variables: [x, y], search: {starts: 0}}
+"""
+
+
+def test_an_optimum_holding_under_a_millimetre_says_how_to_ask_for_room(tmp_path):
+    """``nearest`` puts the box on the edge of the feasible region: the designer read
+    "feasible: yes" and "+-0.011 mm" without seeing that placing the box by hand breaks
+    it. A note now names the cure (a requested tolerance or the robust objective)."""
+    job = write(tmp_path, EDGE)
+    r = run("optimize", job, "--no-timing")
+    assert r.exit_code == 0, r.output
+    doc = json.loads(run("optimize", job, "--json", "--no-timing").stdout)
+    held = doc["tolerance"]["held_mm"]
+    assert 0 <= held < 1 and doc["verdict"] == "feasible"  # the job is on the edge, as intended
+    note = next(ln for ln in r.stdout.splitlines() if ln.startswith("note: the optimum holds"))
+    assert f"+-{held:.3f} mm" in note and "optimize: tolerance" in note and "--objective robust" in note
+
+
+def test_no_edge_note_with_room_a_request_or_robust(tmp_path):
+    roomy = write(tmp_path, EDGE.replace("[900, -100, 0]", "[400, -100, 0]"), "roomy.yaml")
+    asked = write(
+        tmp_path,
+        EDGE.replace("search: {starts: 0}}", "search: {starts: 0}, tolerance: {xyz: [1, 1, 1]}}"),
+        "asked.yaml",
+    )
+    for path in (roomy, asked):
+        r = run("optimize", path, "--no-timing")
+        assert r.exit_code == 0, r.output
+        assert "note: the optimum holds" not in r.stdout
+    r = run("optimize", write(tmp_path, EDGE, "edge.yaml"), "--no-timing", "--objective", "robust")
+    assert "note: the optimum holds" not in r.stdout

@@ -396,6 +396,7 @@ def print_optimize_summary(job, result, before, after, verified, max_failing=10,
     if record.get("note"):
         click.secho(f"note: {record['note']}", fg="yellow")
     print_tolerance(result, after)
+    print_edge_note(result, after, verified)
     from ...check import design_reasons
 
     design = design_reasons(job, after)
@@ -409,6 +410,25 @@ def print_optimize_summary(job, result, before, after, verified, max_failing=10,
             click.echo(f"  {after.label(j)}: {'; '.join(why)}")
         if bad.size > max_failing:
             click.echo(f"  ... and {bad.size - max_failing} more (--out DIR writes them all to DIR/poses.csv)")
+
+
+def print_edge_note(result, after, verified):
+    """A note when a verified optimum holds under 1 mm and nothing asked for more: ``nearest`` and
+    the other objectives end on the edge of the feasible region, where a box placed by hand or by
+    a fixture fails; the cure is a requested tolerance or the robust objective."""
+    from ...documents import tolerance_document
+
+    doc = tolerance_document(result, after)
+    if not verified or doc is None or "requested" in doc or result.objective == "robust":
+        return
+    if "held_mm" not in doc or doc["beyond_mm"] is None or doc["held_mm"] >= 1.0:
+        return
+    click.secho(
+        f"note: the optimum holds only +-{doc['held_mm']:.3f} mm ({doc['beyond_mm']:.3f} mm breaks it): a box placed"
+        " to a few mm may fail there; ask for room with 'optimize: tolerance: {xyz: [2, 2, 2], abc: [0.2, 0.2,"
+        ' 0.2]}\' in the job or --objective robust (docs/job-files.md, "Placement tolerance")',
+        fg="yellow",
+    )
 
 
 def print_tolerance(result, after):
