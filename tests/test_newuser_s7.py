@@ -295,3 +295,20 @@ def test_no_edge_note_with_room_a_request_or_robust(tmp_path):
         assert "note: the optimum holds" not in r.stdout
     r = run("optimize", write(tmp_path, EDGE, "edge.yaml"), "--no-timing", "--objective", "robust")
     assert "note: the optimum holds" not in r.stdout
+
+
+# ---------------------------------------------------------------------------- the batch table's "NO 0/38"
+
+
+def test_batch_table_says_why_a_job_with_every_pose_feasible_fails():
+    """``check jobs/*.yaml`` showed ``hex-19.yaml  NO  0/38`` and nothing else: every pose is
+    feasible, the job fails on its motion. The reason (JUnit's message) now follows the table."""
+    r = run("check", JOBS / "hex-19.yaml", JOBS / "plate-96-kr6.yaml", "--jobs", "1")
+    assert r.exit_code == 1, r.output
+    lines = r.stdout.splitlines()
+    row = next(i for i, ln in enumerate(lines) if ln.startswith(str(JOBS / "hex-19.yaml")))
+    assert " NO " in lines[row] and "0/38" in lines[row]
+    why = [ln for ln in lines if ln.startswith(f"  {JOBS / 'hex-19.yaml'}: ")]
+    assert len(why) == 1 and "motion break" in why[0] and "wrap of joint 3" in why[0], lines
+    assert not any(ln.startswith(f"  {JOBS / 'plate-96-kr6.yaml'}") for ln in lines)  # feasible: no line
+    assert lines[-1].startswith("2 jobs (check): 1 feasible, 1 infeasible")

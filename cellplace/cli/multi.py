@@ -153,6 +153,11 @@ def print_summary(outcomes, verb="check", timing=True):
         headers.append("time s")
         justify.append("right")
     print_table(headers, rows, styles=styles, justify=justify)
+    from ..batch import _message  # the JUnit message: what fails when every pose is feasible
+
+    for o in outcomes:  # "NO 0/38" alone does not say why: the motion, a margin, a tolerance, ...
+        if o.code == 1 and not o.feasible and o.n_failing == 0:
+            click.secho(f"  {o.file}: {_message(o)}", fg="red")
     counts = {}
     for o in outcomes:
         counts[o.status] = counts.get(o.status, 0) + 1
