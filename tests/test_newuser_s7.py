@@ -312,3 +312,31 @@ def test_batch_table_says_why_a_job_with_every_pose_feasible_fails():
     assert len(why) == 1 and "motion break" in why[0] and "wrap of joint 3" in why[0], lines
     assert not any(ln.startswith(f"  {JOBS / 'plate-96-kr6.yaml'}") for ln in lines)  # feasible: no line
     assert lines[-1].startswith("2 jobs (check): 1 feasible, 1 infeasible")
+
+
+# ---------------------------------------------------------------------------- check an optimize --out folder
+
+
+def test_check_of_an_optimize_out_folder_names_the_result_to_check(tmp_path):
+    """``cellplace export out/paper`` takes the folder; ``cellplace check out/paper`` said only
+    "expected job files or folders holding *.yaml job files, found none" (its result.yaml is
+    skipped in a folder, by design). The message now names the file to give."""
+    job = write(
+        tmp_path,
+        """\
+        robot: kuka-kr6-r700-sixx
+        tool: {xyz: [0, 0, 150]}
+        box: {layout: grid, counts: [2, 3], spacing: [20, 20]}
+        tcp2slot: {abc: [0, 180, 0]}
+        frame: {xyz: [400, -100, 0]}
+        """,
+    )
+    out = tmp_path / "out" / "rack"
+    assert run("optimize", job, "--out", out, "--no-plots", "--no-timing").exit_code == 0
+    for command in ("check", "optimize"):
+        line = one_line_error(run(command, tmp_path / "out"), "found none")
+        assert f"cellplace {command} {out / 'result.yaml'}" in line, line
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    line = one_line_error(run("check", empty), "found none")
+    assert "result.yaml" not in line

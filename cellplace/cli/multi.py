@@ -18,6 +18,8 @@ Annotations (GitHub workflow commands) go to stdout, or to stderr with ``--json`
 from __future__ import annotations
 
 import contextlib
+import os
+from pathlib import Path
 
 import click
 
@@ -193,11 +195,34 @@ def _batch_document(outcomes, key, timing=True):
     }
 
 
+def _none_found(arguments=(), verb="check"):
+    """The error of a batch without jobs; naming the ``result.yaml`` of ``optimize --out`` folders
+    it skipped (a designer gives ``out/paper`` as to ``export``): the file to give instead."""
+    from ..batch import _is_optimize_output, is_folder
+
+    skipped = []
+    for arg in arguments:
+        if is_folder(arg):
+            for root, dirs, files in os.walk(arg):
+                dirs[:] = sorted(d for d in dirs if not d.startswith("."))
+                if "result.yaml" in files and _is_optimize_output(Path(root) / "result.yaml"):
+                    skipped.append(Path(root) / "result.yaml")
+    text = "expected job files or folders holding *.yaml job files, found none"
+    if skipped:
+        skipped.sort(key=lambda p: p.parts)
+        more = f" (and {len(skipped) - 1} more)" if len(skipped) > 1 else ""
+        text += (
+            f"; a folder's result.yaml of 'optimize --out' is skipped: name it to {verb} it,"
+            f" cellplace {verb} {skipped[0]}{more}"
+        )
+    return InputError("(arguments)", "JOB|DIR", text)
+
+
 def _finish(outcomes, as_json, junit_file, annotations, verb, key, timing=True):
     from ..batch import worst_code
 
     if not outcomes:
-        raise InputError("(arguments)", "JOB|DIR", "expected job files or folders holding *.yaml job files, found none")
+        raise _none_found(verb=verb)
     for o in outcomes:
         if o.error:
             click.echo(f"Error: {o.error}", err=True)
@@ -234,6 +259,8 @@ def run_check_batch(arguments, frame, config, as_json, jobs, junit_file, annotat
     from ..batch import CHECKS_PER_WORKER, check_job, expand_jobs, run_batch, workers_for
 
     paths = expand_jobs(arguments)
+    if not paths:
+        raise _none_found(arguments, "check")
     kw = {"frame": frame, "config": config, "want_document": as_json, "tolerance": tolerance}
     tasks = [(str(p), (str(p),), kw) for p in paths]
     workers = workers_for(len(tasks), jobs, tasks_per_worker=CHECKS_PER_WORKER)
@@ -279,6 +306,8 @@ def run_optimize_batch(
 
     single_threaded()
     paths = expand_jobs(arguments)
+    if not paths:
+        raise _none_found(arguments, "optimize")
     outs = out_subfolders(paths, out_dir) if out_dir else [None] * len(paths)
     # load every job first (milliseconds each): bad files are reported before any optimiser
     # starts, and no worker process is started for them
