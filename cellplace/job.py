@@ -489,6 +489,11 @@ def _read_configuration(f):
         return 0
     if isinstance(f.value, bool) or not isinstance(f.value, int | str):
         raise f.error(f"expected 0..7 or one of {', '.join(CONFIG_NAMES)}, got {show(f.value)}")
+    if isinstance(f.value, str) and f.value.strip().lower() == "auto":  # the README's --config auto
+        raise f.error(
+            "'auto' is not a job's configuration (a cell's station may have it): let optimize try all eight"
+            f" with 'cellplace optimize JOB --config auto'; expected 0..7 or one of {', '.join(CONFIG_NAMES)}"
+        )
     try:
         return parse_config(f.value)
     except ValueError as err:

@@ -340,3 +340,12 @@ def test_check_of_an_optimize_out_folder_names_the_result_to_check(tmp_path):
     empty.mkdir()
     line = one_line_error(run("check", empty), "found none")
     assert "result.yaml" not in line
+
+
+def test_configuration_auto_in_a_job_says_where_auto_goes(tmp_path):
+    """The README shows ``--config auto``; a designer writes ``configuration: auto`` in the job
+    and got "unknown configuration 'auto'" with the eight names."""
+    text = (JOBS / "plate-96-kr6.yaml").read_text(encoding="utf-8")
+    job = write(tmp_path, text.replace("configuration: front-up-noflip", "configuration: auto"))
+    line = one_line_error(run("check", job), "configuration:", "--config auto", "0..7")
+    assert "unknown configuration" not in line
