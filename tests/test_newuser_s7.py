@@ -349,3 +349,14 @@ def test_configuration_auto_in_a_job_says_where_auto_goes(tmp_path):
     job = write(tmp_path, text.replace("configuration: front-up-noflip", "configuration: auto"))
     line = one_line_error(run("check", job), "configuration:", "--config auto", "0..7")
     assert "unknown configuration" not in line
+
+
+def test_check_does_not_call_a_box_out_of_reach_one_motion():
+    """At the paper job's C0 no pose is in reach; the table said "one motion: largest move
+    between neighbours ..." of the virtual robot's joints, a verdict on nothing."""
+    r = run("check", JOBS / "paper-5x6.yaml", "--max-rows", "1")
+    assert r.exit_code == 1
+    assert "motion: not judged (no pose in reach)" in r.stdout
+    assert "one motion" not in r.stdout
+    near = run("check", JOBS / "plate-96-kr6.yaml", "--max-rows", "1")
+    assert "one motion: largest move between neighbours" in near.stdout

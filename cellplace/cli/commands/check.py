@@ -244,7 +244,9 @@ def print_check(result, max_rows=60):
         click.echo(
             f"... {result.n - len(shown)} more poses not shown (--max-rows 0 shows all; --json or --csv for files)"
         )
-    if result.motion is not None:  # the motion first: the feasibility summary stays the last line
+    if result.motion is not None and not np.any(result.reachable):  # virtual joints only: no motion to judge
+        click.echo("motion: not judged (no pose in reach)")
+    elif result.motion is not None:  # the motion first: the feasibility summary stays the last line
         line = result.motion_summary()
         click.secho(line, fg=None if result.continuous else ("red" if result.motion_required else "yellow"))
     if getattr(result.tolerance, "skipped", False):  # not checked: the frame itself fails
