@@ -360,3 +360,27 @@ def test_check_does_not_call_a_box_out_of_reach_one_motion():
     assert "one motion" not in r.stdout
     near = run("check", JOBS / "plate-96-kr6.yaml", "--max-rows", "1")
     assert "one motion: largest move between neighbours" in near.stdout
+
+
+def test_a_grasp_without_its_turn_gets_a_hint(tmp_path):
+    """``tcp2slot: {xyz: [0, 180, 0]}`` (the angle in the xyz slot) leaves the tool pointing up:
+    every pose "out of reach by ..." and nothing said why. A hint names the grasp."""
+    text = """\
+    robot: kuka-kr6-r700-sixx
+    tool: {xyz: [0, 0, 150]}
+    box: {layout: grid, counts: [2, 3], spacing: [20, 20]}
+    tcp2slot: GRASP
+    frame: {xyz: [400, -100, 0]}
+    optimize: {variables: [x, y], bounds: {x: [200, 600], y: [-400, 400]}, search: {starts: 0}}
+    """
+    bad = write(tmp_path, text.replace("GRASP", "{xyz: [0, 180, 0]}"), "bad.yaml")
+    good = write(tmp_path, text.replace("GRASP", "{abc: [0, 180, 0]}"), "good.yaml")
+    r = run("check", bad, "--max-rows", "1")
+    assert r.exit_code == 1
+    lines = r.stdout.splitlines()
+    assert lines[-2].startswith("hint: every TCP target's z points up") and "tcp2slot: {abc: [0, 180, 0]}" in lines[-2]
+    assert lines[-1].startswith("0/6 poses feasible")  # the summary stays the last line
+    o = run("optimize", bad, "--no-timing")
+    assert o.exit_code == 1 and "hint: every TCP target's z points up" in o.stdout
+    for args in (("check", good), ("optimize", good, "--no-timing")):
+        assert "hint:" not in run(*args).stdout

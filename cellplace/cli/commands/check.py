@@ -259,4 +259,24 @@ def print_check(result, max_rows=60):
         cause = tolerance_cause(result, result)
         if cause:  # not feasible because of it (exit 1), as optimize's result would be
             click.secho(f"requested tolerance NOT held: {cause}", fg="red", bold=True)
+    hint = upward_tool_hint(result)
+    if hint:
+        click.secho(hint, fg="yellow")
     click.echo(result.summary())
+
+
+def upward_tool_hint(result):
+    """A hint when no pose is feasible and every TCP target's z (the tool's direction) points up in
+    the robot base frame: a tcp2slot without its turn (``{xyz: [0, 180, 0]}`` for ``{abc: ...}``, or
+    none) sends the tool into the box from below. None otherwise."""
+    import numpy as np
+
+    if result.n_feasible or not result.n:
+        return None
+    tool_z = result.tcp2base[:, 2, 2]  # the TCP z axis's component along the base's z
+    if not np.all(tool_z > 0.5):
+        return None
+    return (
+        "hint: every TCP target's z points up, so the tool would reach the positions from below;"
+        " a tool pointing down onto them needs tcp2slot: {abc: [0, 180, 0]} (docs/job-files.md, Frames)"
+    )

@@ -402,6 +402,11 @@ def print_optimize_summary(job, result, before, after, verified, max_failing=10,
     design = design_reasons(job, after)
     for j in [i for i, d in enumerate(design) if d][:max_failing]:
         click.secho(f"  {after.label(j)}: {'; '.join(design[j])}", fg="red")
+    from .check import upward_tool_hint
+
+    hint = upward_tool_hint(after)
+    if hint:
+        click.secho(hint, fg="yellow")
     bad = np.flatnonzero(~after.feasible)
     if bad.size:
         click.secho(f"failing poses ({bad.size}):", fg="red")
