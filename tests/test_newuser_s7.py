@@ -384,3 +384,33 @@ def test_a_grasp_without_its_turn_gets_a_hint(tmp_path):
     assert o.exit_code == 1 and "hint: every TCP target's z points up" in o.stdout
     for args in (("check", good), ("optimize", good, "--no-timing")):
         assert "hint:" not in run(*args).stdout
+
+
+CELL_EDGE = """\
+robot: kuka-kr10-r1100-sixx
+tool: {xyz: [0, 0, 120]}
+base: {frame: {xyz: [0, 0, 0]}, variables: [x, y], bounds: {x: [-300, 300], y: [-300, 300]}}
+optimize: {search: {starts: 0}}
+stations:
+  - {name: infeed, box: {layout: grid, counts: [2, 3], spacing: [60, 60]}, tcp2slot: {abc: [0, 180, 0]},
+     frame: {xyz: [FAR, -700, 0]}}
+  - {name: outfeed, box: {layout: grid, counts: [2, 3], spacing: [60, 60]}, tcp2slot: {abc: [0, 180, 0]},
+     frame: {xyz: [700, 400, 100]}}
+"""
+
+
+def test_a_cell_whose_layout_holds_under_a_millimetre_says_so(tmp_path):
+    """A movable base (a pedestal, an AGV) placed to 0.01 mm: the cell's summary said
+    "robot base tolerance ...: holds ±0.011 mm" among the station lines and "feasible: yes";
+    a note now names the frames and how to ask for room."""
+    edge = write(tmp_path, CELL_EDGE.replace("FAR", "850"), "edge.yaml")
+    r = run("optimize", edge, "--no-timing")
+    assert r.exit_code == 0, r.output
+    doc = json.loads(run("optimize", edge, "--json", "--no-timing").stdout)
+    held = doc["base_tolerance"]["held_mm"]
+    assert held < 1, held  # the start is out of reach: the base ends on the edge
+    note = next(ln for ln in r.stdout.splitlines() if ln.startswith("note: the layout holds"))
+    assert f"robot base +-{held:.3f} mm" in note and "base: tolerance" in note and "optimize: tolerance" in note
+    roomy = write(tmp_path, CELL_EDGE.replace("FAR", "600").replace("-700", "-500"), "roomy.yaml")
+    r = run("optimize", roomy, "--no-timing")
+    assert r.exit_code == 0 and "note: the layout holds" not in r.stdout

@@ -297,6 +297,7 @@ def _optimize_cell(
         from ...documents import cell_verdict_text
 
         click.secho(f"verdict: {cell_verdict_text(out, after)}", fg="green" if after.feasible else "red")
+        print_cell_edge_note(cell, after)
         scale = m_to_mm(cell.optimize.angle_scale)
         click.echo(
             f"solver: {r.solver}, {r.nit} iterations, {r.nfev} evaluations"
@@ -415,6 +416,29 @@ def print_optimize_summary(job, result, before, after, verified, max_failing=10,
             click.echo(f"  {after.label(j)}: {'; '.join(why)}")
         if bad.size > max_failing:
             click.echo(f"  ... and {bad.size - max_failing} more (--out DIR writes them all to DIR/poses.csv)")
+
+
+def print_cell_edge_note(cell, after):
+    """A note when a feasible cell's frames (the robot base, a station) hold under 1 mm each and
+    no tolerance was asked for them: the layout is on the edge, as a job's (:func:`print_edge_note`)."""
+    if not after.feasible:
+        return
+    frames = [("robot base", after.base_tolerance)]
+    frames += [(f"station {st.name}", rec) for st, rec in zip(cell.stations, after.tolerances or ())]
+    small = []
+    for name, rec in frames:
+        if not rec or rec.get("requested") is not None or rec["held"].beyond is None:
+            continue  # none reported, one asked for (verified: its own line), or the search's ceiling
+        held = float(rec["held"].held) * 1e3  # mm
+        if held < 1.0:
+            small.append(f"{name} +-{held:.3f} mm")
+    if small:
+        click.secho(
+            f"note: the layout holds only {', '.join(small)}: placed to a few mm it may fail; ask for room with"
+            " 'base: tolerance: {xyz: [2, 2, 2], abc: [0.2, 0.2, 0.2]}' or 'optimize: tolerance: ...' (per station)"
+            ' (docs/job-files.md, "Cells", Tolerance)',
+            fg="yellow",
+        )
 
 
 def print_edge_note(result, after, verified):
