@@ -655,8 +655,7 @@ def run_batch(
                 progress.finished(outcomes[i])
         return outcomes
     import multiprocessing
-    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-    from concurrent.futures.process import BrokenProcessPool
+    from concurrent.futures import ProcessPoolExecutor
 
     single_threaded()
     if sys.platform == "win32":
@@ -670,40 +669,63 @@ def run_batch(
             importlib.import_module(name)
     else:  # e.g. inside a test process with BLAS threads: fork from a clean server instead
         context = multiprocessing.get_context("forkserver")
-    with ProcessPoolExecutor(max_workers=min(jobs, len(tasks)), mp_context=context) as pool:
-        pending = {}
-        queue = list(enumerate(tasks))
-        queue.reverse()
-
-        def submit():
-            i, (label, args, kwargs) = queue.pop()
-            try:
-                pending[pool.submit(function, *args, **kwargs)] = i
-            except BrokenProcessPool as err:  # a worker died: the rest cannot run
-                outcomes[i] = outcome_from_error(label, err)
-                return
-            if progress:
-                progress.started(label)
-
-        # a bounded queue: at most 8 tasks per worker in flight (thousands of jobs, little memory; enough
-        # queued that a worker never waits for this process to hand it the next job)
-        while queue and len(pending) < 8 * jobs:
-            submit()
-        while pending:
-            done, _ = wait(pending, timeout=1.0, return_when=FIRST_COMPLETED)
-            if progress:
-                progress.tick()
-            for fut in done:
-                i = pending.pop(fut)
-                try:
-                    outcomes[i] = fut.result()
-                except Exception as err:  # noqa: BLE001 - e.g. a worker killed by the OOM killer
-                    outcomes[i] = outcome_from_error(tasks[i][0], err)
-                if progress:
-                    progress.finished(outcomes[i])
-                if queue:
-                    submit()
+    pool = ProcessPoolExecutor(max_workers=min(jobs, len(tasks)), mp_context=context, initializer=_worker_init)
+    try:
+        _run_pool(pool, function, tasks, jobs, progress, outcomes)
+    except BaseException:  # Ctrl-C (or SIGINT to this process alone): end the workers, write nothing more
+        for proc in list((getattr(pool, "_processes", None) or {}).values()):
+            proc.terminate()  # they ignore SIGINT (_worker_init); their files are written whole or not at all
+        pool.shutdown(wait=True, cancel_futures=True)
+        raise
+    pool.shutdown(wait=True)
     return outcomes
+
+
+def _worker_init():
+    """A batch worker ignores SIGINT: Ctrl-C reaches the whole process group, and the parent, which
+    ends the workers, reports it once (exit 130) instead of every idle worker a traceback."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _run_pool(pool, function, tasks, jobs, progress, outcomes):
+    """The loop of :func:`run_batch` over a pool: a bounded queue of tasks, outcomes in order."""
+    from concurrent.futures import FIRST_COMPLETED, wait
+    from concurrent.futures.process import BrokenProcessPool
+
+    pending = {}
+    queue = list(enumerate(tasks))
+    queue.reverse()
+
+    def submit():
+        i, (label, args, kwargs) = queue.pop()
+        try:
+            pending[pool.submit(function, *args, **kwargs)] = i
+        except BrokenProcessPool as err:  # a worker died: the rest cannot run
+            outcomes[i] = outcome_from_error(label, err)
+            return
+        if progress:
+            progress.started(label)
+
+    # a bounded queue: at most 8 tasks per worker in flight (thousands of jobs, little memory; enough
+    # queued that a worker never waits for this process to hand it the next job)
+    while queue and len(pending) < 8 * jobs:
+        submit()
+    while pending:
+        done, _ = wait(pending, timeout=1.0, return_when=FIRST_COMPLETED)
+        if progress:
+            progress.tick()
+        for fut in done:
+            i = pending.pop(fut)
+            try:
+                outcomes[i] = fut.result()
+            except Exception as err:  # noqa: BLE001 - e.g. a worker killed by the OOM killer
+                outcomes[i] = outcome_from_error(tasks[i][0], err)
+            if progress:
+                progress.finished(outcomes[i])
+            if queue:
+                submit()
 
 
 def worst_code(outcomes):

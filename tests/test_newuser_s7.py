@@ -8,8 +8,13 @@ wrong keys, and export files that differed between two runs.
 """
 
 import json
+import os
 import re
+import signal
+import subprocess
+import sys
 import textwrap
+import time
 
 import pytest
 from click.testing import CliRunner
@@ -414,3 +419,50 @@ def test_a_cell_whose_layout_holds_under_a_millimetre_says_so(tmp_path):
     roomy = write(tmp_path, CELL_EDGE.replace("FAR", "600").replace("-700", "-500"), "roomy.yaml")
     r = run("optimize", roomy, "--no-timing")
     assert r.exit_code == 0 and "note: the layout holds" not in r.stdout
+
+
+# ---------------------------------------------------------------------------- Ctrl-C in a batch on a pool
+
+SLOW = """\
+robot: kuka-kr6-r900-sixx
+tool: {xyz: [0, 0, 100]}
+box: {layout: grid, counts: [30, 30], spacing: [8, 8]}  # ~30 s alone: stopped after ~5-10 s
+tcp2slot: {abc: [0, 180, 0]}
+frame: {xyz: [700, -100, 0]}
+optimize: {variables: [x, y, z], objective: robust, max_seconds: 120}
+"""
+
+
+@pytest.mark.skipif(sys.platform == "win32", reason="process groups and SIGINT are POSIX")
+def test_ctrl_c_of_a_batch_on_a_pool_exits_130_without_a_traceback_or_late_files(tmp_path):
+    """Ctrl-C (SIGINT to the whole process group) while ``optimize DIR -j 2`` ran: the idle
+    worker printed its KeyboardInterrupt traceback; SIGINT to the parent alone (a CI runner's
+    cancel) left the workers running: they wrote their folders after the command had exited
+    with 130. Now the workers ignore SIGINT and the parent ends them."""
+    jobs = tmp_path / "jobs"
+    jobs.mkdir()
+    (jobs / "a_fast.yaml").write_text(EDGE.replace("[900, -100, 0]", "[400, -100, 0]"), encoding="utf-8")
+    (jobs / "b_slow.yaml").write_text(SLOW, encoding="utf-8")
+    env = dict(os.environ, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1", MKL_NUM_THREADS="1", MPLBACKEND="Agg")
+    for whole_group in (True, False):
+        out = tmp_path / f"out-{whole_group}"
+        cmd = [sys.executable, "-m", "cellplace", "optimize", str(jobs), "--out", str(out), "-j", "2", "--no-plots"]
+        p = subprocess.Popen(
+            cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=env, start_new_session=True, text=True
+        )
+        seen = []
+        for line in p.stderr:  # progress lines every 5 s: wait until the fast job is done
+            seen.append(line)
+            if "1 of 2 jobs done" in line:
+                break
+        assert not (out / "b_slow").exists(), "the slow job finished before the interrupt: the test proves nothing"
+        if whole_group:
+            os.killpg(p.pid, signal.SIGINT)
+        else:
+            p.send_signal(signal.SIGINT)
+        rest = p.stderr.read()
+        assert p.wait(timeout=60) == 130
+        text = "".join(seen) + rest
+        assert "Traceback" not in text and "KeyboardInterrupt" not in text, text
+        time.sleep(3)  # a worker left running would write its folder now
+        assert not (out / "b_slow").exists()
