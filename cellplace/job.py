@@ -331,8 +331,23 @@ def read_frame(f, default=None, length=MM, angle=DEG):
     return tf.frame_from_xyzabc(xyz, abc)
 
 
+#: file names of robot descriptions that are not robot files: `cellplace robot import` makes one
+_IMPORTABLE = (".urdf", ".xacro")
+
+
 def _read_robot(f, job_dir):
     spec = f.string()
+    if spec.lower().endswith(_IMPORTABLE):  # a URDF/xacro is imported once, not read by the loader
+        name = Path(spec).name
+        stem = name
+        for suffix in (".xacro", ".urdf"):  # case kept: arm.URDF -> arm.yaml
+            stem = stem[: -len(suffix)] if stem.lower().endswith(suffix) else stem
+        stem = stem or "robot"
+        raise f.error(
+            f"'{key_text(spec)}': a URDF or xacro file is not a robot file; make one from it first:"
+            f" cellplace robot import {key_text(spec)} --out {stem}.yaml, then robot: {stem}.yaml"
+            " (docs/robot-import.md)"
+        )
     try:
         return spec, load_robot(spec, relative_to=job_dir)
     except InputError as err:
@@ -489,6 +504,11 @@ def _read_configuration(f):
         return 0
     if isinstance(f.value, bool) or not isinstance(f.value, int | str):
         raise f.error(f"expected 0..7 or one of {', '.join(CONFIG_NAMES)}, got {show(f.value)}")
+    if isinstance(f.value, str) and f.value.strip().lower() == "auto":  # the README's --config auto
+        raise f.error(
+            "'auto' is not a job's configuration (a cell's station may have it): let optimize try all eight"
+            f" with 'cellplace optimize JOB --config auto'; expected 0..7 or one of {', '.join(CONFIG_NAMES)}"
+        )
     try:
         return parse_config(f.value)
     except ValueError as err:

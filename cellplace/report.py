@@ -198,7 +198,7 @@ def report_markdown(job, result, before, after, configurations=None, plot_files=
         ],
         ["worst joint margin", _worst_margin_md(after)],
         ["solver message", str(result.message)],
-        ["verdict", f"{verdict_key} ({n_starts} starts)"],
+        ["verdict", f"{verdict_key} ({n_starts} start{'' if n_starts == 1 else 's'})"],
     ]
     if timing:
         rows.append(["timing", f"{result.seconds:.3f} s"])
@@ -213,11 +213,17 @@ def report_markdown(job, result, before, after, configurations=None, plot_files=
     if rec is not None:
         L.append("## Starts (global stage)")
         L.append("")
-        note = f" Global stage skipped: {rec['skipped']}." if rec["skipped"] else ""
-        L.append(
-            f"{rec['candidates']} candidate frames scored (seed {rec['seed']}), up to {rec['starts_requested']} "
-            f"distinct starts besides C0, {rec['workers']} worker(s); the chosen start is marked.{note}"
-        )
+        if rec["skipped"]:  # nothing was scored: say so, not "2048 candidate frames scored"
+            L.append(
+                f"Global stage skipped: {rec['skipped']} (its budget: {rec['candidates']} candidate frames, seed "
+                f"{rec['seed']}, up to {rec['starts_requested']} distinct starts besides C0, {rec['workers']} "
+                "worker(s)); the chosen start is marked."
+            )
+        else:
+            L.append(
+                f"{rec['candidates']} candidate frames scored (seed {rec['seed']}), up to {rec['starts_requested']} "
+                f"distinct starts besides C0, {rec['workers']} worker(s); the chosen start is marked."
+            )
         L.append("")
         srows = []
         for r in rec["runs"]:
@@ -362,12 +368,19 @@ def _tolerance_lines(result, after):
     )
     L.append("")
     rows = []
-    if "held_mm" in doc:
+    if "held_mm" in doc and doc["held_mm"] == 0.0 and doc["beyond_mm"] == 0.0:  # fails with no error at all
+        fails = after is not None and not (after.all_feasible and (after.continuous or not after.motion_required))
+        why = "the frame itself does not check" if fails else "it fails at the frame itself"
+        rows.append(["uniform tolerance held", f"none: {why}"])  # not a "±0.000 mm" that reads as measured
+        if doc["first_failure"] is not None:
+            rows.append(["fails at", fail(doc["first_failure"])])
+    elif "held_mm" in doc:
+        ceiling = "" if doc["beyond_mm"] is not None else "; the most looked for: it may hold more"
         rows.append(
             [
                 "uniform tolerance held",
                 f"±{_f(doc['held_mm'], 3)} mm in x, y, z with ±{_f(doc['held_deg'], 4)} deg in a, b, c "
-                f"({_f(doc['deg_per_mm'], 3)} deg per mm)",
+                f"({_f(doc['deg_per_mm'], 3)} deg per mm{ceiling})",
             ]
         )
         rows.append(["first failure beyond it", fail(doc["first_failure"])])

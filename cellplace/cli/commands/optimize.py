@@ -297,6 +297,7 @@ def _optimize_cell(
         from ...documents import cell_verdict_text
 
         click.secho(f"verdict: {cell_verdict_text(out, after)}", fg="green" if after.feasible else "red")
+        print_cell_edge_note(cell, after)
         scale = m_to_mm(cell.optimize.angle_scale)
         click.echo(
             f"solver: {r.solver}, {r.nit} iterations, {r.nfev} evaluations"
@@ -396,11 +397,17 @@ def print_optimize_summary(job, result, before, after, verified, max_failing=10,
     if record.get("note"):
         click.secho(f"note: {record['note']}", fg="yellow")
     print_tolerance(result, after)
+    print_edge_note(result, after, verified)
     from ...check import design_reasons
 
     design = design_reasons(job, after)
     for j in [i for i, d in enumerate(design) if d][:max_failing]:
         click.secho(f"  {after.label(j)}: {'; '.join(design[j])}", fg="red")
+    from .check import upward_tool_hint
+
+    hint = upward_tool_hint(after)
+    if hint:
+        click.secho(hint, fg="yellow")
     bad = np.flatnonzero(~after.feasible)
     if bad.size:
         click.secho(f"failing poses ({bad.size}):", fg="red")
@@ -409,6 +416,48 @@ def print_optimize_summary(job, result, before, after, verified, max_failing=10,
             click.echo(f"  {after.label(j)}: {'; '.join(why)}")
         if bad.size > max_failing:
             click.echo(f"  ... and {bad.size - max_failing} more (--out DIR writes them all to DIR/poses.csv)")
+
+
+def print_cell_edge_note(cell, after):
+    """A note when a feasible cell's frames (the robot base, a station) hold under 1 mm each and
+    no tolerance was asked for them: the layout is on the edge, as a job's (:func:`print_edge_note`)."""
+    if not after.feasible:
+        return
+    frames = [("robot base", after.base_tolerance)]
+    frames += [(f"station {st.name}", rec) for st, rec in zip(cell.stations, after.tolerances or ())]
+    small = []
+    for name, rec in frames:
+        if not rec or rec.get("requested") is not None or rec["held"].beyond is None:
+            continue  # none reported, one asked for (verified: its own line), or the search's ceiling
+        held = float(rec["held"].held) * 1e3  # mm
+        if held < 1.0:
+            small.append(f"{name} +-{held:.3f} mm")
+    if small:
+        click.secho(
+            f"note: the layout holds only {', '.join(small)}: placed to a few mm it may fail; ask for room with"
+            " 'base: tolerance: {xyz: [2, 2, 2], abc: [0.2, 0.2, 0.2]}' or 'optimize: tolerance: ...' (per station)"
+            ' (docs/job-files.md, "Cells", Tolerance)',
+            fg="yellow",
+        )
+
+
+def print_edge_note(result, after, verified):
+    """A note when a verified optimum holds under 1 mm and nothing asked for more: ``nearest`` and
+    the other objectives end on the edge of the feasible region, where a box placed by hand or by
+    a fixture fails; the cure is a requested tolerance or the robust objective."""
+    from ...documents import tolerance_document
+
+    doc = tolerance_document(result, after)
+    if not verified or doc is None or "requested" in doc or result.objective == "robust":
+        return
+    if "held_mm" not in doc or doc["beyond_mm"] is None or doc["held_mm"] >= 1.0:
+        return
+    click.secho(
+        f"note: the optimum holds only +-{doc['held_mm']:.3f} mm ({doc['beyond_mm']:.3f} mm breaks it): a box placed"
+        " to a few mm may fail there; ask for room with 'optimize: tolerance: {xyz: [2, 2, 2], abc: [0.2, 0.2,"
+        ' 0.2]}\' in the job or --objective robust (docs/job-files.md, "Placement tolerance")',
+        fg="yellow",
+    )
 
 
 def print_tolerance(result, after):
@@ -425,10 +474,17 @@ def print_tolerance(result, after):
         what = f"joint {f['joint']}" if f["joint"] else f["what"]
         return f"; first failure beyond it: {f.get('label', f['pose'])} {what}"
 
-    if "held_mm" in doc:
+    if "held_mm" in doc and doc["held_mm"] == 0.0 and doc["beyond_mm"] == 0.0:  # fails with no error at all
+        f = doc["first_failure"]
+        what = "" if f is None else fail(f).replace("; first failure beyond it:", ":")
+        fails = after is not None and not (after.all_feasible and (after.continuous or not after.motion_required))
+        why = "the frame itself does not check" if fails else "it fails at the frame itself"
+        click.echo(f"tolerance held: none ({why}{what})")  # not a "+-0.000 mm" that reads as measured
+    elif "held_mm" in doc:
+        ceiling = "" if doc["beyond_mm"] is not None else "; the most looked for: it may hold more"
         click.echo(
             f"tolerance held: +-{doc['held_mm']:.3f} mm in xyz with +-{doc['held_deg']:.4f} deg in abc "
-            f"({doc['deg_per_mm']:g} deg/mm; exact check at corners and samples){fail(doc['first_failure'])}"
+            f"({doc['deg_per_mm']:g} deg/mm; exact check at corners and samples{ceiling}){fail(doc['first_failure'])}"
         )
     if "requested" in doc:
         req = doc["requested"]
