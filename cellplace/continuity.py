@@ -15,9 +15,11 @@ use, so that the values form one continuous chart inside the limits where one ex
 * a wider joint (e.g. +-350 deg, or +-180 deg exactly) may have several: going along the
   sequence, each pose takes the in-limit equivalent nearest to the previous pose's
   value (greedy), starting from whichever in-limit equivalent of the first pose gives
-  the fewest forced jumps, then the least travel. Vectorised: the unwrapped sequence is
-  a cumulative sum of wrapped differences; only where it leaves the limits (a forced
-  jump) is the rest shifted by a turn, so the work is one pass per forced jump.
+  the fewest forced jumps, then the least travel, then the most room to the stops (so a
+  joint keeps its natural value, not one a turn away, where the travel ties).
+  Vectorised: the unwrapped sequence is a cumulative sum of wrapped differences; only
+  where it leaves the limits (a forced jump) is the rest shifted by a turn, so the work
+  is one pass per forced jump.
 
 **Travel.** Between two charted values the joint moves along the straight segment (it
 cannot pass its stops), so the in-limit travel is ``|c_b - c_a|``; more than 180 deg
@@ -165,7 +167,10 @@ def chart(q, lower, upper):
         best = None
         for s in starts:  # the in-limit equivalents of the first pose (two or three)
             c, jumps = _greedy(q[:, j], s, lo, hi)
-            key = (jumps, float(np.sum(np.abs(np.diff(c)))))
+            # charts a turn apart have the same travel up to rounding: rounded, so that the tie goes
+            # to the one with the most room to the stops (the natural value, not one a turn away)
+            room = float(min(np.min(c - lo), np.min(hi - c)))
+            key = (jumps, round(float(np.sum(np.abs(np.diff(c)))), 9), -round(room, 9))
             if best is None or key < best[0]:
                 best = (key, c)
         out[:, j] = best[1]

@@ -205,6 +205,36 @@ def test_chart_picks_the_start_that_lets_a_wide_joint_turn():
     assert np.allclose(np.diff(res.q[:, 5]), 10 * DEG)
 
 
+def test_chart_keeps_a_wide_joint_at_its_natural_value_where_the_travel_ties():
+    """Charts a turn apart travel the same; the one with the most room to the stops is taken.
+    A +-400 deg q6 at -8.1 deg was charted at -368.1 (the lowest in-limit equivalent), so its
+    margin read 31.9 deg instead of 391.9 and exports carried the joint a turn away."""
+    lower, upper = KR6[0].copy(), KR6[1].copy()
+    lower[5], upper[5] = -400 * DEG, 400 * DEG
+    q = base(1)
+    q[0, 5] = -8.1 * DEG
+    assert np.isclose(ct.continuity(q, lower, upper, index=row(1)).q[0, 5], -8.1 * DEG)
+    # a sequence near 0 on the KR 6's +-350 deg joint: -10 .. 30 deg, not a turn away
+    q = base(5)
+    q[:, 5] = np.array([-10, 0, 10, 20, 30]) * DEG
+    res = ct.continuity(q, *KR6, index=row(5))
+    assert np.allclose(res.q[:, 5], q[:, 5])
+    # seeded: a smooth sequence in any representation is charted as its in-limit shift by whole
+    # turns with the most room to the stops (worked out here by trying the shifts)
+    rng = np.random.default_rng(7)
+    lo, hi = KR6[0][5], KR6[1][5]
+    for _ in range(100):
+        q = base(6)
+        q[:, 5] = rng.uniform(-340, 340) * DEG + np.cumsum(rng.uniform(-2, 2, 6)) * DEG
+        shifts = [q[:, 5] + 2 * np.pi * k for k in (-1, 0, 1)]
+        fits = [c for c in shifts if c.min() >= lo and c.max() <= hi]
+        want = max(fits, key=lambda c: min(np.min(c - lo), np.min(hi - c)))
+        raw = q.copy()
+        raw[:, 5] += 2 * np.pi * rng.integers(-1, 2, 6)  # any representation of the same angles
+        res = ct.continuity(raw, *KR6, index=row(6))
+        assert np.allclose(res.q[:, 5], want)
+
+
 # --------------------------------------------------------------------------------------
 # check reports the motion: table reasons, summary, JSON, CSV
 
