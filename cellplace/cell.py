@@ -41,6 +41,7 @@ from .job import (
     BALL_KEYS,
     REQUIRED_HINTS,
     VARIABLES,
+    VARIABLES_TEXT,
     Job,
     OptimizeSpec,
     _check_tool_axis,
@@ -53,6 +54,7 @@ from .job import (
     frame_yaml,
     read_frame,
     read_optimize,
+    unknown_variable,
 )
 from .kinematics import CONFIG_NAMES
 from .plausible import MAX_POSES_ENV, Units, check_job_numbers, max_poses
@@ -204,7 +206,7 @@ def _read_variables(f, allowed_text):
     for v in f.list(min_length=1):
         name = v.string()
         if name not in VARIABLES:
-            raise v.error(f"unknown variable '{name}'; expected a subset of {allowed_text}")
+            raise v.error(unknown_variable(name, allowed_text))
         if name in given:
             raise v.error(f"variable '{name}' given twice")
         given.append(name)
@@ -253,7 +255,7 @@ def cell_from_data(data, file="<job>", job_dir=None):
         bf.mapping(allowed=BASE_KEYS)
         base2world = read_frame(bf.get("frame"), default=np.eye(4), **units)
         if bf.has("variables"):
-            base_vars = _read_variables(bf["variables"], "x, y, z, a, b, c (of base2world)")
+            base_vars = _read_variables(bf["variables"], f"{VARIABLES_TEXT} of the robot base in the world")
         base_bounds, _ = _read_bounds(bf.get("bounds"), base_vars, length, angle)
         if bf.has("tolerance"):  # mm and deg as optimize.tolerance (read by the same code)
             only = LineDict({"tolerance": bf.value["tolerance"]})
@@ -264,6 +266,14 @@ def cell_from_data(data, file="<job>", job_dir=None):
     of = top.get("optimize")
     station_gap = None
     if of.value is not None:
+        for key in ("variables", "bounds"):
+            if isinstance(of.value, dict) and key in of.value:
+                raise of.error(
+                    f"a cell has no optimize.{key}: the variables and bounds go with what they move, the robot"
+                    " base (base: {frame: ..., variables: [x, y, a], bounds: {x: [lo, hi]}}) and each station"
+                    " (stations[*].optimize: {variables: [x, y, a], bounds: ...}); docs/job-files.md, Cells",
+                    key=key,
+                )
         of.mapping(allowed=CELL_OPTIMIZE_KEYS)
         if of.has("station_gap"):
             station_gap = of["station_gap"].number(minimum=0) * length
@@ -325,7 +335,7 @@ def cell_from_data(data, file="<job>", job_dir=None):
                     raise o["variables"].error(
                         f"a station relative_to '{parent}' moves with it (a fixed offset); it has no variables of its own"
                     )
-                variables = _read_variables(o["variables"], "x, y, z, a, b, c")
+                variables = _read_variables(o["variables"], f"{VARIABLES_TEXT} of the station's frame")
             _, bounds = _read_bounds(o.get("bounds"), variables, length, angle)
         n_ops = len(op_names)
         slot2box = (position2box[:, None] @ op_tcp2slot[None]).reshape(-1, 4, 4)

@@ -719,7 +719,7 @@ def prove_infeasible(
         return Certificate(
             "configuration",
             s,
-            f"In {name} joint 3 cannot be within its limits (less the margin) at any reachable wrist "
+            f"in {name} joint 3 cannot be within its limits (less the margin) at any reachable wrist "
             "position: no pose is feasible at any frame.",
             tuple(range(W.shape[0])),
             {"r_min": shell.r_min, "r_max": shell.r_max},
@@ -743,7 +743,7 @@ def _enclosing_ball(shell, W, labels):
         else f"arm-plane reach |a2| + L3 = {shell.r_max * 1e3:.1f} mm"
     )
     text = (
-        f"The wrist centres of {names} cannot all lie in any ball of radius under {radius * 1e3:.1f} mm, "
+        f"the wrist centres of {names} cannot all lie in any ball of radius under {radius * 1e3:.1f} mm, "
         f"wherever the box is (it moves rigidly), but every wrist centre the robot reaches in "
         f"{CONFIG_NAMES[shell.s]} lies within {shell.R_s * 1e3:.1f} mm of the shoulder-height point on axis 1 "
         f"({reach_note}, shoulder offset a1 = {g.a1 * 1e3:.1f} mm, lateral offset {g.e * 1e3:.1f} mm)."
@@ -819,7 +819,7 @@ def _branch_and_bound(shell, W, Z, world2base, p0, var, bounds, labels, max_cell
         return Certificate(
             "bound-box",
             shell.s,
-            f"The translation bounds keep the box farther from axis 1 than any pose can be reached in "
+            f"the translation bounds keep the box farther from axis 1 than any pose can be reached in "
             f"{CONFIG_NAMES[shell.s]} (every wrist centre lies within {shell.R_s * 1e3:.1f} mm of the "
             "shoulder-height point on axis 1).",
             (),
@@ -883,7 +883,7 @@ def _branch_and_bound(shell, W, Z, world2base, p0, var, bounds, labels, max_cell
             most = int(np.argmax(reason_pose[code_]))
             why.append(f"{words} in {reasons[code_]} (most often {_label(labels, most)})")
     text = (
-        f"Every frame with {', '.join(ranges) or 'the fixed parameters'} "
+        f"every frame with {', '.join(ranges) or 'the fixed parameters'} "
         f"(bounds, full turns for free angles, and the translations any feasible frame needs) was split into "
         f"{proved} cells; in each, some pose provably cannot be reached in {CONFIG_NAMES[shell.s]} within the "
         f"limits: {'; '.join(why)}. Poses used most: {', '.join(_label(labels, i) for i in top)}."

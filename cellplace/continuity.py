@@ -35,7 +35,9 @@ joint a lot on purpose, so there only a move through a stop counts.
 **Thresholds** (module constants, arguments of :func:`continuity`):
 
 * wrap: a joint moves more than :data:`WRAP_TRAVEL` (90 deg) between a close pair, or
-  more than 180 deg (its short way crosses a stop) between any pair;
+  more than 180 deg (its short way crosses a stop) between any pair. Both are events of
+  kind ``"wrap"``; the text says "wrap of joint j" only for a move of more than 180 deg
+  (through a stop), else "joint j moves T° between a and b ... (over 90°)";
 * wrist flip: q4 or q6 swings more than :data:`FLIP_SWING` (90 deg) while the wrist is
   within :data:`FLIP_Q5` (10 deg) of straight at either end (``|sin theta5|``, default
   ``|sin q5|``, below ``sin(FLIP_Q5)``). A flip is reported instead of wraps of joints 4
@@ -333,10 +335,16 @@ def continuity(
             joints = tuple(int(jj) for jj in (3, 5) if travel[e, jj] > flip_swing)
             events.append(Event("flip", i, k, joints, tuple(float(travel[e, jj]) for jj in joints), text))
         for j in np.flatnonzero(wrap[e]):
-            text = (
-                f"wrap of joint {j + 1} between {la} and {lb}: {c[i, j] / DEG:.1f}° → {c[k, j] / DEG:.1f}°"
-                f" ({travel[e, j] / DEG:.1f}° of travel)"
-            )
+            if travel[e, j] > STOP_TRAVEL:  # the short way round crosses a stop: a wrap
+                text = (
+                    f"wrap of joint {j + 1} between {la} and {lb}: {c[i, j] / DEG:.1f}° → {c[k, j] / DEG:.1f}°"
+                    f" ({travel[e, j] / DEG:.1f}° of travel)"
+                )
+            else:  # inside the limits, only more than the close pairs' bound (kind "wrap" all the same)
+                text = (
+                    f"joint {j + 1} moves {travel[e, j] / DEG:.1f}° between {la} and {lb}:"
+                    f" {c[i, j] / DEG:.1f}° → {c[k, j] / DEG:.1f}° (over {wrap_travel / DEG:g}°)"
+                )
             events.append(Event("wrap", i, k, (int(j),), (float(travel[e, j]),), text))
     return Continuity(q=c, within=within, step_travel=step_travel, pairs=pairs, pair_travel=pair_travel, events=events)
 

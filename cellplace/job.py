@@ -521,6 +521,22 @@ def _read_configuration(f):
         ) from None
 
 
+#: the usual other names of the frame's variables (``a`` is the turn about z, the yaw, ...)
+VARIABLE_ALIASES = {
+    "yaw": "a", "rz": "a", "pitch": "b", "ry": "b", "roll": "c", "rx": "c", "tx": "x", "ty": "y", "tz": "z",
+}  # fmt: skip
+#: what the variables are, for messages
+VARIABLES_TEXT = "x, y, z, a, b, c (a = yaw about z, b = pitch about y, c = roll about x: the ABC angles)"
+
+
+def unknown_variable(name, allowed_text):
+    """The message for an unknown optimisation variable ``name``: the usual alias named (``yaw`` -> ``a``)."""
+    alias = VARIABLE_ALIASES.get(str(name).strip().lower())
+    turn = {"a": "the yaw, the turn about z", "b": "the pitch, the turn about y", "c": "the roll, the turn about x"}
+    said = f" did you mean '{alias}' ({turn.get(alias, f'the {alias} translation')})?" if alias else ""
+    return f"unknown variable '{key_text(name)}';{said} expected a subset of {allowed_text}"
+
+
 def read_optimize(f, length=MM, angle=DEG):
     """Parse an ``optimize:`` mapping (mm, deg, or the file's units) into an :class:`OptimizeSpec` (m, rad)."""
     if f.value is None:
@@ -532,7 +548,7 @@ def read_optimize(f, length=MM, angle=DEG):
         for v in f["variables"].list(min_length=1):
             name = v.string()
             if name not in VARIABLES:
-                raise v.error(f"unknown variable '{name}'; expected a subset of {', '.join(VARIABLES)}")
+                raise v.error(unknown_variable(name, VARIABLES_TEXT))
             if name in given:
                 raise v.error(f"variable '{name}' given twice")
             given.append(name)

@@ -148,7 +148,7 @@ def test_bad_cells_name_the_key(name):
         ("order: [a, c]", "order[1]", "unknown station 'c'"),
         ("base: {variables: [x, q]}", "base.variables[1]", "unknown variable 'q'"),
         ("optimize: {objective: robust}", "optimize.objective", "not available for cells"),
-        ("optimize: {variables: [x]}", "optimize.variables", "unknown key"),
+        ("optimize: {variables: [x]}", "optimize.variables", "a cell has no optimize.variables"),
     ],
 )
 def test_bad_cell_top_level_keys(top, key, message):

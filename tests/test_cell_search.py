@@ -534,7 +534,7 @@ def test_fixed_base_branch_and_bound_proof_agrees_with_sampling():
     cell = _cell(FIXED_BASE_FAR)
     problem, out = _run(cell)
     assert out.result.verdict == "proved_infeasible" and out.result.search["certificate"]["kind"] == "bound-box"
-    assert out.result.proof.startswith("Station far (the robot base is fixed")
+    assert out.result.proof.startswith("station far (the robot base is fixed")
     assert _any_feasible(problem, _box_samples(problem, 20000, seed=1)) == (False, 0)
 
 
@@ -612,7 +612,7 @@ def test_proved_cell_shows_the_proof_in_text_json_and_report(runner, tmp_path):
     res = runner.invoke(cli, ["optimize", str(path), "--json", "--out", str(tmp_path / "out"), "--no-plots"])
     assert res.exit_code == 1, res.output
     doc = json.loads(res.stdout)
-    assert doc["verdict"] == "proved_infeasible" and doc["proof"].startswith("Stations east, west keep")
+    assert doc["verdict"] == "proved_infeasible" and doc["proof"].startswith("stations east, west keep")
     assert doc["summary"] == f"no feasible frame exists: {doc['proof']}"
     assert doc["search"]["certificate"]["kind"] == "enclosing-ball"
     report = (tmp_path / "out" / "report.md").read_text(encoding="utf-8")

@@ -159,6 +159,7 @@ def test_impossible_job_is_proved_by_the_enclosing_ball():
     assert cert is not None and cert.kind == "enclosing-ball"
     assert cert.numbers["enclosing_radius"] > 3 * cert.numbers["workspace_radius"]
     assert "(0,0)" in cert.text and "(29,29)" in cert.text
+    assert cert.text.startswith("the wrist centres of ")  # lower case after "no feasible frame exists: "
     # the two named poses alone are farther apart than any two WCPs of the workspace
     W = wcp_in_box(job.robot, job.slot2box, job.tool)
     i, j = cert.poses[:2]
@@ -210,6 +211,7 @@ def test_configuration_kind_fires_when_joint3_excludes_the_elbow():
     args = (targets, robot.tool, np.eye(4), np.zeros(6), [0, 1, 2, 3], np.full((4, 2), [-np.inf, np.inf]), 0.0)
     cert = prove_infeasible(robot, other, *args)
     assert cert is not None and cert.kind == "configuration"
+    assert cert.text.startswith(f"in {kin.CONFIG_NAMES[other]} joint 3 cannot be within its limits")
     # sampling: 20000 joint vectors within the limits, no pose of configuration `other` is feasible
     qs = np.random.default_rng(2).uniform(robot.lower, robot.upper, size=(20_000, 6))
     res = kin.solve(robot, kin.fk(robot, qs))
@@ -275,6 +277,7 @@ def test_bound_box_kind(robot, counts, spacing, bad, near, reason, options):
     cert = prove_job(job, time_limit=5.0)
     assert cert is not None and cert.kind == "bound-box"
     assert cert.numbers[reason] > 0
+    assert cert.text.startswith("every frame with ")  # lower case after "no feasible frame exists: "
     assert sampled_feasible(job, 4000) == 0
     near_options = dict(options, variables="[x, y, z, a]") if "a" in near else options
     near_job = make_job(robot, counts, spacing, near, **near_options)

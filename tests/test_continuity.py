@@ -58,7 +58,7 @@ def test_the_same_swing_far_from_the_singularity_is_a_wrap_not_a_flip():
     q[:, 3] = np.array([0, 0, 0, 100, 100]) * DEG
     res = ct.continuity(q, *KR6, index=row(5))
     assert [(e.kind, e.joints) for e in res.events] == [("wrap", (3,))]
-    assert res.reasons[0] == "wrap of joint 4 between (0,2) and (0,3): 0.0° → 100.0° (100.0° of travel)"
+    assert res.reasons[0] == "joint 4 moves 100.0° between (0,2) and (0,3): 0.0° → 100.0° (over 90°)"
 
 
 def test_smooth_sequence_reports_nothing_even_across_representations():
@@ -139,12 +139,12 @@ def test_close_pairs_and_row_jumps():
     res = ct.continuity(q, *KR6, index=idx)
     assert (2, 3) in {(e.a, e.b) for e in res.events}
     assert "wrap of joint 1 between (0,2) and (1,0): -90.0° → 110.0° (200.0° of travel)" in res.reasons
-    # two operations at one position are close: a 100 deg move between them is a wrap
+    # two operations at one position are close: a 100 deg move between them is a break (kind "wrap")
     idx2 = np.repeat(row(2), 2, axis=0)
     q2 = base(4)
     q2[:, 1] = np.array([0, 100, 0, 5]) * DEG
     res2 = ct.continuity(q2, *KR6, index=idx2, operation=[0, 1, 0, 1], operation_names=("approach", "grasp"))
-    assert res2.reasons[0].startswith("wrap of joint 2 between (0,0) approach and (0,0) grasp")
+    assert res2.reasons[0].startswith("joint 2 moves 100.0° between (0,0) approach and (0,0) grasp")
 
 
 def unconstrained_frame(job):

@@ -262,7 +262,7 @@ def test_cli_verdict_and_options(tmp_path):
     assert doc["search"]["skipped"].startswith("starts: 0") and len(doc["search"]["runs"]) == 1
     res = runner.invoke(main, ["optimize", str(JOBS / "impossible.yaml"), "--starts", "1", "--candidates", "64"])
     assert res.exit_code == 1
-    assert "verdict: no feasible frame exists: The wrist centres of" in res.output
+    assert "verdict: no feasible frame exists: the wrist centres of" in res.output
     res = runner.invoke(main, ["optimize", str(JOBS / "impossible.yaml"), "--starts", "1", "--json"])
     doc = json.loads(res.output)
     assert doc["verdict"] == "proved_infeasible" and doc["starts"] == 2 and doc["proof"]

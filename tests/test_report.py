@@ -180,7 +180,7 @@ def test_infeasible_result_reports_failing_poses(too_big, tmp_path):
     # not feasible; called infeasible only with the certificate's proof (issue 9: this box is
     # larger than the robot's reach, which cellplace.certificates proves)
     assert "**no feasible frame exists** (proved)" in text and "## Poses still failing" in text
-    assert "Verdict: no feasible frame exists: The wrist centres of" in text
+    assert "Verdict: no feasible frame exists: the wrist centres of" in text
     for i in np.flatnonzero(~after.feasible):
         assert f"- {after.label(i)}: out of reach by " in text
     assert not check.check(load_job(tmp_path / "fail" / "result.yaml")).all_feasible

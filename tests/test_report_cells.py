@@ -122,7 +122,7 @@ def test_infeasible_cell_report_says_proved_and_lists_the_failing_poses(runner, 
     code, doc = _optimize(runner, job, tmp_path / "out", "--no-plots")
     # the base is fixed and the far station's bounds keep it out of reach: proved (a not_found
     # cell's report: tests/test_cell_search.py)
-    assert code == 1 and doc["verdict"] == "proved_infeasible" and doc["proof"].startswith("Station far")
+    assert code == 1 and doc["verdict"] == "proved_infeasible" and doc["proof"].startswith("station far")
     text = (tmp_path / "out" / "report.md").read_text(encoding="utf-8")
     assert "Result: **no feasible frame exists** (proved)" in text
     assert f"Verdict: no feasible frame exists: {doc['proof']}" in text

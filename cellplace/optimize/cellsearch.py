@@ -734,7 +734,7 @@ def prove_cell(problem, allowed=None, labels=None, max_cells=PROOF_CELLS):
             return CellCertificate(
                 "configuration",
                 (stations[i].name,),
-                f"Station {stations[i].name}: in {_config_names(allowed[i])} joint 3 cannot be within its limits "
+                f"station {stations[i].name}: in {_config_names(allowed[i])} joint 3 cannot be within its limits "
                 "(less the margin) at any reachable wrist position: none of its poses is feasible at any frame.",
                 {"r_min": shell(allowed[i][0]).r_min, "r_max": shell(allowed[i][0]).r_max},
             )
@@ -774,12 +774,12 @@ def _group_ball(problem, members, allowed, shell, labels):
     poses = ", ".join(f"{st[who[k][0]].name} {_station_label(labels, *who[k])}" for k in subset)
     if len(members) == 1:
         i = members[0][0]
-        head = f"Station {st[i].name}: the wrist centres of {poses} cannot all lie in any ball of radius under "
+        head = f"station {st[i].name}: the wrist centres of {poses} cannot all lie in any ball of radius under "
         tail = "wherever the station is (it moves rigidly)"
     else:
         group = ", ".join(st[i].name for i, _ in members)
         head = (
-            f"Stations {group} keep their relative positions whatever the variables (they move rigidly together "
+            f"stations {group} keep their relative positions whatever the variables (they move rigidly together "
             f"relative to the robot base): the wrist centres of {poses} cannot all lie in any ball of radius under "
         )
         tail = "wherever they are"
@@ -852,5 +852,5 @@ def _fixed_base_proof(problem, i, configs, margins, shell, labels, max_cells):
         numbers[f"config{c}"] = proof.as_dict()
     kind = "fixed-frame" if not free else "bound-box"
     what = "nothing moves it" if not free else "its frame's variables and bounds"
-    text = f"Station {st.name} (the robot base is fixed; {what}): " + " ".join(texts)
+    text = f"station {st.name} (the robot base is fixed; {what}): " + " ".join(texts)
     return CellCertificate(kind, (st.name,), text, numbers)

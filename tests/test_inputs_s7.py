@@ -1,0 +1,148 @@
+"""A designer's unit and input mistakes (s7-textb): hints for millimetre/degree numbers that look
+like metres/radians, motion-break texts, proof texts, variables' messages, sweep's angles, robots."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cellplace import continuity as ct
+from cellplace.errors import InputError
+from cellplace.job import parse_job
+
+JOBS = Path(__file__).resolve().parent.parent / "jobs"
+#: a plausible job (mm, deg): a 3 x 3 tray 500 mm in front of a KR 6 R700, the tool pointing down
+JOB = """\
+robot: kuka-kr6-r700-sixx
+tool: {xyz: [0, 0, 120]}
+box: {layout: grid, counts: [3, 3], spacing: [50, 50]}
+tcp2slot: {abc: [0, 180, 0]}
+frame: {xyz: [450, -50, 0], abc: [0, 0, 0]}
+optimize: {}
+"""
+
+DEG = np.pi / 180
+L180 = np.full(6, -180.0) * DEG, np.full(6, 180.0) * DEG
+
+
+def _row(n):
+    return np.stack([np.zeros(n, int), np.arange(n)], -1)
+
+
+def _q(n):
+    q = np.zeros((n, 6))
+    q[:, 1] = 30 * DEG
+    q[:, 4] = 45 * DEG
+    return q
+
+
+# --- 2. a big move inside the limits is not a wrap ----------------------------------------------
+
+
+def test_a_big_move_inside_the_limits_is_named_as_a_move_not_a_wrap():
+    q = _q(3)
+    q[:, 0] = np.array([10.0, 112.9, 115.0]) * DEG  # 102.9 deg between neighbours, within +-180
+    res = ct.continuity(q, *L180, index=_row(3))
+    assert [(e.kind, e.a, e.b, e.joints) for e in res.events] == [("wrap", 0, 1, (0,))]  # the kind is stable
+    assert res.reasons == ["joint 1 moves 102.9° between (0,0) and (0,1): 10.0° → 112.9° (over 90°)"]
+    assert "wrap" not in res.reasons[0]
+
+
+def test_a_move_through_a_stop_is_still_a_wrap():
+    q = _q(3)
+    q[:, 0] = np.array([170.0, 179.0, -179.0]) * DEG  # the short way crosses the +-180 stop: 358 deg
+    res = ct.continuity(q, *L180, index=_row(3))
+    assert [(e.kind, e.a, e.b) for e in res.events] == [("wrap", 1, 2)]
+    assert res.reasons == ["wrap of joint 1 between (0,1) and (0,2): 179.0° → -179.0° (358.0° of travel)"]
+
+
+def test_a_row_change_of_more_than_90_but_under_180_is_no_break_at_all():
+    """Not close (the next row, not a grid neighbour): only a move through a stop counts there."""
+    q = _q(2)
+    q[:, 0] = np.array([0.0, 150.0]) * DEG
+    index = np.array([[0, 0], [5, 1]])
+    assert ct.continuity(q, *L180, index=index).events == []
+
+
+# --- 3. a proof reads on after "no feasible frame exists: " -------------------------------------
+
+
+def test_the_translation_bounds_proof_starts_in_lower_case():
+    from test_certificates import make_job
+
+    from cellplace.certificates import prove_job
+
+    job = make_job("kuka-kr6-r700-sixx", "[2, 2]", "[50, 50]", {"x": (5000, 6000), "y": (-50, 50), "z": (0, 100)})
+    cert = prove_job(job, time_limit=5.0)
+    assert cert is not None and cert.kind == "bound-box" and cert.numbers["cells"] == 0
+    assert cert.text.startswith("the translation bounds keep the box farther from axis 1")
+
+
+def test_the_impossible_job_s_verdict_reads_on_in_lower_case(runner):
+    import json
+
+    from cellplace.cli import cli
+
+    res = runner.invoke(cli, ["optimize", str(JOBS / "impossible.yaml"), "--json", "--no-timing"])
+    doc = json.loads(res.output)
+    assert res.exit_code == 1 and doc["verdict"] == "proved_infeasible"
+    assert doc["summary"].startswith("no feasible frame exists: the wrist centres of ")
+    assert doc["proof"][0].islower()
+
+
+# --- 4. variables: where they go, what a, b, c are ----------------------------------------------
+
+_CELL = """\
+robot: kuka-kr6-r700-sixx
+{top}
+stations:
+  - name: a
+    box: {{layout: grid, counts: [2, 2], spacing: [50, 50]}}
+    tcp2slot: {{abc: [0, 180, 0]}}
+    frame: {{xyz: [400, 0, 0]}}
+    {extra}
+"""
+
+
+def _cell_error(top="", extra=""):
+    from cellplace.cell import parse_cell
+
+    with pytest.raises(InputError) as err:
+        parse_cell(_CELL.format(top=top, extra=extra), file="c.yaml")
+    return err.value
+
+
+def test_a_cell_s_optimize_variables_says_where_the_variables_go():
+    err = _cell_error(top="optimize: {variables: [x, y], objective: nearest}")
+    assert err.key == "optimize.variables" and err.line == 2
+    assert err.message.startswith("a cell has no optimize.variables: the variables and bounds go with what they move")
+    assert "base: {frame: ..., variables:" in err.message and "stations[*].optimize: {variables:" in err.message
+    err = _cell_error(top="optimize: {bounds: {x: [0, 1]}}")
+    assert err.key == "optimize.bounds" and "a cell has no optimize.bounds" in err.message
+
+
+@pytest.mark.parametrize(
+    "name, meant, turn", [("yaw", "a", "about z"), ("pitch", "b", "about y"), ("Roll", "c", "about x")]
+)
+def test_base_variables_yaw_is_told_it_is_a(name, meant, turn):
+    err = _cell_error(top=f"base: {{variables: [x, {name}]}}")
+    assert err.key == "base.variables[1]"
+    assert f"unknown variable '{name}'; did you mean '{meant}' (the " in err.message and turn in err.message
+    assert "a = yaw about z, b = pitch about y, c = roll about x" in err.message
+    assert err.message.endswith("of the robot base in the world")
+
+
+def test_a_station_s_and_a_job_s_variables_name_the_abc_turns_too():
+    err = _cell_error(extra="optimize: {variables: [x, rz]}")
+    assert err.key == "stations[0].optimize.variables[1]" and "did you mean 'a'" in err.message
+    assert err.message.endswith("of the station's frame")
+    with pytest.raises(InputError) as job_err:
+        parse_job(JOB.replace("optimize: {}", "optimize: {variables: [x, y, yaw]}"), file="j.yaml")
+    assert job_err.value.key == "optimize.variables[2]"
+    assert "did you mean 'a' (the yaw, the turn about z)?" in job_err.value.message
+    with pytest.raises(InputError) as plain:  # no alias: the list and what a, b, c are
+        parse_job(JOB.replace("optimize: {}", "optimize: {variables: [x, w]}"), file="j.yaml")
+    assert plain.value.message == (
+        "unknown variable 'w'; expected a subset of x, y, z, a, b, c (a = yaw about z, b = pitch about y,"
+        " c = roll about x: the ABC angles)"
+    )
