@@ -30,7 +30,7 @@ from . import fileschema as fs
 from . import transforms as tf
 from .errors import InputError
 from .kinematics import CONFIG_NAMES, parse_config
-from .plausible import Units, check_job_numbers, check_signature
+from .plausible import Units, check_job_numbers, check_signature, unit_hints, with_hints
 from .robot import Robot, is_path_spec, load_robot
 from .schema import Field, LineDict, key_text, load_yaml, parse_yaml, show
 from .smoothing import DEFAULT_EPS
@@ -678,9 +678,47 @@ def _read_table(f, length):
 
 
 def job_from_data(data, file="<job>", job_dir=None):
-    """Build a :class:`Job` from parsed YAML (mm, deg); every error names file, key path, line."""
+    """Build a :class:`Job` from parsed YAML (mm, deg); every error names file, key path, line.
+
+    Numbers that look like metres or radians (:func:`cellplace.plausible.unit_hints`) are issued
+    as :class:`~cellplace.errors.InputHint` warnings (the command line prints ``hint:`` lines),
+    or join the error the file then fails with."""
     file = Path(file)
     job_dir = Path(job_dir) if job_dir is not None else file.parent
+    try:
+        job = _job_from_data(data, file, job_dir)
+    except InputError as err:
+        raise with_hints(err, input_hints(data, file, job_dir)) from None
+    top = Field(data, str(file))
+    issue_hints(unit_hints(top, Units(*read_units(top)), job.robot.geometry.max_wcp_radius))
+    return job
+
+
+def input_hints(data, file, job_dir):
+    """The unit hints of a job or cell file that failed to load (none if even its units or robot do not read)."""
+    top = Field(data, str(file))
+    try:
+        u = Units(*read_units(top))
+    except InputError:
+        return []
+    reach = None
+    if isinstance(data, dict) and "robot" in data:
+        try:
+            reach = _read_robot(top["robot"], job_dir)[1].geometry.max_wcp_radius
+        except InputError:
+            pass
+    return unit_hints(top, u, reach)
+
+
+def issue_hints(hints):
+    """Each of ``hints`` (InputHint) as a warning: the command line prints it as a ``hint:`` line."""
+    import warnings
+
+    for h in hints:
+        warnings.warn(h, stacklevel=3)
+
+
+def _job_from_data(data, file, job_dir):
     top = Field(data, str(file))
     if isinstance(data, dict) and "stations" in data:  # a cell: cellplace/cell.py reads it
         raise top.error("a cell job (several stations): read it with cellplace.cell.load_cell", key="stations")

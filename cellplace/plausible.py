@@ -30,7 +30,7 @@ import math
 import os
 from typing import NamedTuple
 
-from .errors import InputError
+from .errors import InputError, InputHint
 from .units import DEG, MM
 
 __all__ = [
@@ -46,6 +46,8 @@ __all__ = [
     "check_robot_numbers",
     "check_signature",
     "Units",
+    "unit_hints",
+    "with_hints",
 ]
 
 MAX_LENGTH_MM = 1e5
@@ -305,3 +307,143 @@ def check_signature(top, keys, what):
         "(top level)",
         f"not a cellplace {what} file; expected a mapping with the keys {', '.join(sorted(keys))}",
     )
+
+
+# --------------------------------------------------------------------------------------
+# hints: numbers that are allowed but look like metres or radians in a millimetre/degree file
+
+#: a box frame's, a base's or a tool's xyz all under the robot's reach divided by this (5 mm for a
+#: reach of 1 m) and not all zero: metres, most likely (no box sits on the base, no tool is 5 mm long)
+METRES_FRAME = 200
+#: a grasp's (tcp2slot) or an operation offset's xyz all under the reach divided by this (1 mm for
+#: 1 m) and not all zero: metres (a grasp a few mm off the slot is real, one under a millimetre is not)
+METRES_GRASP = 1000
+#: an angle within this (file value) of pi or pi/2, with every angle of the frame within +-pi
+#: (plus this) and not all zero: radians
+RADIANS_TOL = 0.01
+
+
+def _numbers(f, n):
+    """The ``n`` numbers of ``f`` (a list Field) as floats, or None if it is not such a list."""
+    v = f.value
+    if not isinstance(v, list) or len(v) != n or not all(_is_number(x) and math.isfinite(x) for x in v):
+        return None
+    return [float(x) for x in v]
+
+
+def _frame_parts(f):
+    """``(xyz, xyz Field, abc, abc Field)`` of a frame Field (a mapping or the ``"x y z a b c"``
+    string); parts that are not numbers are None (the loader reports them)."""
+    v = f.value
+    if isinstance(v, dict):
+        xyz = _numbers(f["xyz"], 3) if f.has("xyz") else None
+        abc = _numbers(f["abc"], 3) if f.has("abc") else None
+        return xyz, f["xyz"] if xyz else None, abc, f["abc"] if abc else None
+    if isinstance(v, str):
+        try:
+            values = [float(p) for p in v.replace(",", " ").split()]
+        except ValueError:
+            return None, None, None, None
+        if len(values) == 6 and all(math.isfinite(x) for x in values):
+            return values[:3], f, values[3:], f
+    return None, None, None, None
+
+
+def _shown(values):
+    return "[" + ", ".join(f"{x:g}" for x in values) + "]"
+
+
+def _radian_like(abc):
+    """Every angle within +-pi and not all zero, one of them about pi or pi/2 (file values)."""
+    if not any(abc) or not all(abs(x) <= math.pi + RADIANS_TOL for x in abc):
+        return False
+    return any(min(abs(abs(x) - math.pi), abs(abs(x) - math.pi / 2)) < RADIANS_TOL for x in abc)
+
+
+def _frame_hints(f, u, reach_mm, fraction, what, out):
+    xyz, xf, abc, af = _frame_parts(f)
+    if xyz is not None and u.length == MM and reach_mm and any(xyz):
+        limit = reach_mm / fraction
+        if all(abs(x) < limit for x in xyz):
+            key = xf.path if xf is not f else f.path
+            out.append(
+                InputHint(
+                    f.file,
+                    key,
+                    f"{_shown(xyz)} mm: {what.format(limit=f'{limit:.2g}')} for a robot reaching {reach_mm:.0f} mm;"
+                    f" did you give metres? lengths are mm (e.g. {_shown([x * 1000 for x in xyz])}),"
+                    " or add units: {length: m}",
+                    xf.line,
+                )
+            )
+    if abc is not None and u.angle == DEG and _radian_like(abc):
+        near = next(x for x in abc if min(abs(abs(x) - math.pi), abs(abs(x) - math.pi / 2)) < RADIANS_TOL)
+        which = "pi" if abs(abs(near) - math.pi) < RADIANS_TOL else "pi/2"
+        out.append(
+            InputHint(
+                f.file,
+                af.path if af is not f else f.path,
+                f"{_shown(abc)} deg: every angle within ±3.15 and {near:g} is about {which};"
+                f" did you give radians? angles are deg (e.g. {_shown([round(math.degrees(x), 1) for x in abc])}),"
+                " or add units: {angle: rad}",
+                af.line,
+            )
+        )
+
+
+def _entry_hints(top, u, reach_mm, out):
+    """The hints of a job's (or a cell station's) frames: tool, base2world, frame, tcp2slot, operations."""
+    for key, fraction, what in (
+        ("tool", METRES_FRAME, "a tool within {limit} mm of the flange"),
+        ("base2world", METRES_FRAME, "a base within {limit} mm of the world origin"),
+        ("frame", METRES_FRAME, "a box within {limit} mm of the origin"),
+        ("tcp2slot", METRES_GRASP, "a grasp within {limit} mm of the slot"),
+    ):
+        if top.has(key):
+            _frame_hints(top[key], u, reach_mm, fraction, what, out)
+    if top.has("operations") and isinstance(top["operations"].value, list):
+        for op in top["operations"].list():
+            if isinstance(op.value, dict):
+                for key in ("tcp2slot", "offset"):
+                    if op.has(key):
+                        _frame_hints(
+                            op[key], u, reach_mm, METRES_GRASP, "an operation within {limit} mm of the slot", out
+                        )
+
+
+def unit_hints(top, u=FILE_UNITS, reach=None):
+    """:class:`~cellplace.errors.InputHint` s for a job's or a cell's numbers that are allowed but
+    look like metres or radians in a millimetre/degree file (``top`` the top-level Field, ``u`` its
+    units, ``reach`` the robot's reach in m, None: no length hints):
+
+    * a box frame, base or tool whose xyz are all under ``reach / METRES_FRAME`` (5 mm for 1 m)
+      and not all zero; a grasp or operation offset under ``reach / METRES_GRASP`` (1 mm);
+    * a frame's abc all within +-pi (and not all zero) with one of them about pi or pi/2.
+
+    A file that says ``units:`` other than mm/deg gets none of its kind. Never an error: the run
+    goes on (or the hint joins the error the file then fails with, :func:`with_hints`).
+    """
+    out = []
+    if not isinstance(top.value, dict):
+        return out
+    reach_mm = None if reach is None else reach / MM
+    _entry_hints(top, u, reach_mm, out)
+    if top.has("base") and isinstance(top["base"].value, dict) and top["base"].has("frame"):
+        _frame_hints(
+            top["base"]["frame"], u, reach_mm, METRES_FRAME, "a base within {limit} mm of the world origin", out
+        )
+    if top.has("stations") and isinstance(top["stations"].value, list):
+        for entry in top["stations"].list():
+            if isinstance(entry.value, dict):
+                _entry_hints(entry, u, reach_mm, out)
+    return sorted(out, key=lambda h: (h.line is None, h.line or 0))  # in the file's order
+
+
+def with_hints(err, hints):
+    """``err`` (an InputError) with the first of ``hints`` appended (``; hint: <key>: <text>``),
+    unless it names a unit fix already (the box spacing's "did you give metres? add units: ...")."""
+    if not hints or "units: {" in err.message:
+        return err
+    h = hints[0]
+    more = f" (and {len(hints) - 1} more)" if len(hints) > 1 else ""
+    return InputError(err.file, err.key, f"{err.message}; hint: {h.key}: {h.message}{more}", err.line)

@@ -1,13 +1,14 @@
 """A designer's unit and input mistakes (s7-textb): hints for millimetre/degree numbers that look
 like metres/radians, motion-break texts, proof texts, variables' messages, sweep's angles, robots."""
 
+import warnings
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from cellplace import continuity as ct
-from cellplace.errors import InputError
+from cellplace.errors import InputError, InputHint
 from cellplace.job import parse_job
 
 JOBS = Path(__file__).resolve().parent.parent / "jobs"
@@ -146,3 +147,137 @@ def test_a_station_s_and_a_job_s_variables_name_the_abc_turns_too():
         "unknown variable 'w'; expected a subset of x, y, z, a, b, c (a = yaw about z, b = pitch about y,"
         " c = roll about x: the ABC angles)"
     )
+
+
+# --- 1. numbers that look like metres or radians: hints, never errors ---------------------------
+
+
+def _hints(text, loader=parse_job):
+    """The InputHints loading ``text`` issues (any other warning fails the test)."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        loader(text, file="j.yaml")
+    assert all(issubclass(w.category, InputHint) for w in caught), [str(w.message) for w in caught]
+    return [w.message for w in caught]
+
+
+@pytest.mark.parametrize(
+    "old, new, key, words",
+    [
+        ("frame: {xyz: [450, -50, 0]", "frame: {xyz: [0.45, -0.05, 0]", "frame.xyz", "e.g. [450, -50, 0]"),
+        ("tool: {xyz: [0, 0, 120]}", "tool: {xyz: [0, 0, 0.12]}", "tool.xyz", "e.g. [0, 0, 120]"),
+        ("tcp2slot: {abc: [0, 180, 0]}", "tcp2slot: {abc: [0, 3.14, 0]}", "tcp2slot.abc", "3.14 is about pi"),
+        ("abc: [0, 0, 0]}", "abc: [1.5708, 0, 0]}", "frame.abc", "1.5708 is about pi/2"),
+        ("abc: [0, 0, 0]}", "abc: [-3.1416, 0, 0]}", "frame.abc", "e.g. [-180, 0, 0]"),
+        ("frame: {xyz: [450, -50, 0], abc: [0, 0, 0]}", 'frame: "0.45 -0.05 0 0 0 0"', "frame", "metres"),
+        ("optimize: {}", "base2world: {xyz: [0, 0, 0.3]}\noptimize: {}", "base2world.xyz", "metres"),
+        (
+            "optimize: {}",
+            "operations: [{name: up, offset: {xyz: [0, 0, -0.05]}}, {name: down}]\noptimize: {}",
+            "operations[0].offset.xyz",
+            "an operation within 0.71 mm of the slot",
+        ),
+    ],
+)
+def test_a_metre_or_radian_number_gets_a_hint_and_the_run_goes_on(old, new, key, words):
+    assert old in JOB
+    (hint,) = _hints(JOB.replace(old, new))
+    assert hint.key == key and words in hint.message and hint.file == "j.yaml"
+    assert "did you give metres?" in hint.message or "did you give radians?" in hint.message
+    assert isinstance(hint.line, int)
+
+
+def test_the_hint_names_the_robot_s_reach_and_the_threshold():
+    (hint,) = _hints(JOB.replace("frame: {xyz: [450, -50, 0]", "frame: {xyz: [0.45, -0.05, 0]"))
+    from cellplace.robot import load_robot
+
+    reach = load_robot("kuka-kr6-r700-sixx").geometry.max_wcp_radius * 1000
+    assert f"for a robot reaching {reach:.0f} mm" in hint.message
+    assert f"a box within {reach / 200:.2g} mm of the origin" in hint.message
+
+
+@pytest.mark.parametrize(
+    "old, new",
+    [
+        ("frame: {xyz: [450, -50, 0]", "frame: {xyz: [0, 0, 0]"),  # the origin itself: no unit to guess
+        ("tool: {xyz: [0, 0, 120]}", "tool: {xyz: [0, 0, 10]}"),  # a short tool, but millimetres
+        ("tcp2slot: {abc: [0, 180, 0]}", "tcp2slot: {abc: [0, 3, 0]}"),  # within +-pi, but not about pi
+        ("tcp2slot: {abc: [0, 180, 0]}", "tcp2slot: {abc: [0, 90, 0]}"),
+        ("tcp2slot: {abc: [0, 180, 0]}", "tcp2slot: {abc: [0, 3.14, 10]}"),  # one angle beyond +-pi: degrees
+        ("optimize: {}", "operations: [{name: up, offset: {xyz: [0, 0, -5]}}, {name: down}]\noptimize: {}"),
+    ],
+)
+def test_a_plausible_job_gets_no_hint(old, new):
+    assert old in JOB
+    assert _hints(JOB.replace(old, new)) == []
+
+
+def test_a_file_in_metres_and_radians_that_says_so_gets_no_hint():
+    text = (
+        JOB.replace("[0, 0, 120]", "[0, 0, 0.12]")
+        .replace("[450, -50, 0]", "[0.45, -0.05, 0]")
+        .replace("spacing: [50, 50]", "spacing: [0.05, 0.05]")
+        .replace("abc: [0, 180, 0]", "abc: [0, 3.14159, 0]")
+    )
+    with pytest.raises(InputError) as err:  # the box spacing in metres is an error, and says so alone
+        parse_job(text, file="j.yaml")
+    assert err.value.key == "box.spacing" and err.value.message.endswith("did you give metres? add units: {length: m}")
+    assert len(_hints(text.replace("spacing: [0.05, 0.05]", "spacing: [50, 50]"))) == 3
+    assert _hints(text + "units: {length: m, angle: rad}\n") == []
+    metres = _hints(text + "units: {length: m}\n")  # the angles still in radians
+    assert [h.key for h in metres] == ["tcp2slot.abc"]
+
+
+def test_no_bundled_job_or_cell_gets_a_hint():
+    from cellplace.cell import load_cell, maybe_load_cell
+    from cellplace.job import load_job
+
+    paths = sorted(JOBS.glob("*.yaml"))
+    assert len(paths) >= 10
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", InputHint)
+        for path in paths:
+            (load_cell if maybe_load_cell(path) is not None else load_job)(path)
+
+
+def test_a_cell_s_stations_and_base_get_hints_too():
+    from cellplace.cell import parse_cell
+
+    text = _CELL.format(top="base: {frame: {xyz: [0.1, 0, 0]}}", extra="").replace(
+        "frame: {xyz: [400, 0, 0]}", "frame: {xyz: [0.4, 0, 0], abc: [0, 0, 1.5708]}"
+    )
+    hints = _hints(text, parse_cell)
+    assert [h.key for h in hints] == ["base.frame.xyz", "stations[0].frame.xyz", "stations[0].frame.abc"]
+    assert _hints(_CELL.format(top="", extra=""), parse_cell) == []
+
+
+def test_the_hint_joins_the_error_the_file_then_fails_with():
+    text = JOB.replace("frame: {xyz: [450, -50, 0]", "frame: {xyz: [0.45, -0.05, 0]").replace(
+        "optimize: {}", "optimize: {objective: fastest}"
+    )
+    with pytest.raises(InputError) as err:
+        parse_job(text, file="j.yaml")
+    assert err.value.key == "optimize.objective"
+    assert "unknown objective 'fastest'" in err.value.message
+    assert "; hint: frame.xyz: [0.45, -0.05, 0] mm: a box within" in err.value.message
+    assert "did you give metres?" in err.value.message
+
+
+def test_check_and_optimize_print_the_hint_and_json_stays_json(runner, tmp_path):
+    import json
+
+    from cellplace.cli import cli
+
+    path = tmp_path / "radians.yaml"
+    path.write_text(
+        JOB.replace("abc: [0, 0, 0]}", "abc: [0, 0, 0.0873]}").replace("abc: [0, 180, 0]", "abc: [0, 3.1416, 0]")
+    )
+    res = runner.invoke(cli, ["check", str(path)])
+    hint = f"hint: {path}:4: tcp2slot.abc: [0, 3.1416, 0] deg: every angle within ±3.15 and 3.1416 is about pi"
+    assert res.exit_code in (0, 1) and hint in res.stderr and f"hint: {path}" not in res.stdout
+    assert res.stderr.count("hint: ") == 1  # 0.0873 (5 deg in radians) alone is not about pi or pi/2
+    res = runner.invoke(cli, ["check", str(path), "--json"])
+    assert hint in res.stderr
+    json.loads(res.stdout)  # stdout is the document alone
+    res = runner.invoke(cli, ["optimize", str(path), "--no-timing"])
+    assert hint in res.stderr and res.exit_code in (0, 1)

@@ -29,10 +29,11 @@ import errno
 import os
 import re
 import sys
+import warnings
 
 import click
 
-from ..errors import InputError
+from ..errors import InputError, InputHint
 
 __all__ = [
     "CRASH_DIR_ENV",
@@ -240,6 +241,19 @@ def _internal_error(err, argv):
         traceback.print_exception(type(err), err, err.__traceback__, file=sys.stderr)
 
 
+def _show_hint(show):
+    """``warnings.showwarning`` that prints an :class:`InputHint` as ``hint: <file>:<line>: <key>: <text>``
+    (yellow, on stderr: ``--json`` output stays JSON) and hands other warnings to ``show``."""
+
+    def showwarning(message, category, filename, lineno, file=None, line=None):
+        if isinstance(category, type) and issubclass(category, InputHint):
+            click.secho(f"hint: {cap(message, 2 * MAX_ERROR_LINE)}", fg="yellow", err=True)
+        else:
+            show(message, category, filename, lineno, file, line)
+
+    return showwarning
+
+
 class CellplaceGroup(click.Group):
     """A click group whose ``main`` is the error boundary of every subcommand (see the module).
 
@@ -264,7 +278,10 @@ class CellplaceGroup(click.Group):
         stdout = sys.stdout
         sys.stdout = _GuardedStdout(stdout)
         try:
-            code = self._run(args, prog_name, complete_var, extra)
+            with warnings.catch_warnings():  # a loader's InputHint: one 'hint:' line on stderr, each once
+                warnings.simplefilter("default", InputHint)
+                warnings.showwarning = _show_hint(warnings.showwarning)
+                code = self._run(args, prog_name, complete_var, extra)
         finally:
             sys.stdout = stdout
         if standalone_mode:
