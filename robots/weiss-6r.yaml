@@ -1,7 +1,7 @@
 # The robot of the paper (Weiss, "Optimal Object Placement using a Virtual Axis", Fig. 1).
 name: weiss-6r
-manufacturer: none (textbook robot)
-model: Puma-like 6R of the paper, Fig. 1
+# no manufacturer: the textbook robot of the paper ('cellplace robots' shows the model alone)
+model: Textbook 6R of the paper (Weiss, Fig. 1), Puma-like
 source: >-
   M. Weiss, Optimal Object Placement using a Virtual Axis, OTH Regensburg, Fig. 1:
   l23 = 315 mm, l35 = 365 mm, tool Tz(100 mm); joint limits -180..180 deg.

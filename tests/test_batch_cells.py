@@ -184,7 +184,7 @@ def test_infeasible_cell_in_a_batch_writes_its_files_and_says_proved(runner, mix
     assert far["status"] == "infeasible" and far["cell"] and far["poses_failing"] == 4
     # the base is fixed and the far station's bounds keep it out of reach: proved (cellsearch.prove_cell)
     assert far["optimize"]["verdict"] == "proved_infeasible"
-    assert far["optimize"]["summary"].startswith("no feasible frame exists: Station far (the robot base is fixed")
+    assert far["optimize"]["summary"].startswith("no feasible frame exists: station far (the robot base is fixed")
     assert sorted(p.name for p in (out / "sub" / "far").iterdir()) == ["poses.csv", "report.md", "result.yaml"]
     for name in (CELL3, CELL2):
         assert items[str(mixed / name)]["status"] == "feasible"

@@ -281,3 +281,36 @@ def test_check_and_optimize_print_the_hint_and_json_stays_json(runner, tmp_path)
     json.loads(res.stdout)  # stdout is the document alone
     res = runner.invoke(cli, ["optimize", str(path), "--no-timing"])
     assert hint in res.stderr and res.exit_code in (0, 1)
+
+
+# --- 5. sweep shows the angles as given -----------------------------------------------------------
+
+
+def test_sweep_prints_the_input_s_angles_not_the_read_back(runner):
+    from cellplace.cli import cli
+    from cellplace.job import frame_dict
+    from cellplace.transforms import frame_from_xyzabc
+
+    read_back = frame_dict(frame_from_xyzabc(np.zeros(3), np.array([0, 180, 0]) * DEG))["abc"]
+    assert np.allclose(np.abs(read_back), [180, 0, 180])  # the same frame, other angles (conventions.md)
+    args = ["sweep", "weiss-6r", "--to", "1300 0 215", "--steps", "21"]
+    res = runner.invoke(cli, [*args, "--from", "500 0 215 0 180 0"])
+    assert res.exit_code == 0, res.output
+    first = res.output.splitlines()[0]
+    assert "TCP from (500.0 0.0 215.0) to (1300.0 0.0 215.0) mm, abc (0.00 180.00 0.00) deg" in first
+    res = runner.invoke(cli, [*args, "--from", "500, 0, 215, 10, 170, -5"])
+    assert "abc (10.00 170.00 -5.00) deg" in res.output.splitlines()[0]
+
+
+# --- 6. the textbook robot in 'cellplace robots' ------------------------------------------------
+
+
+def test_robots_lists_the_textbook_robot_by_its_model(runner):
+    from cellplace.cli import cli
+    from cellplace.robot import load_robot
+
+    robot = load_robot("weiss-6r")
+    assert robot.manufacturer == "" and robot.model.startswith("Textbook 6R of the paper")
+    res = runner.invoke(cli, ["robots"], terminal_width=250)
+    (line,) = [row for row in res.output.splitlines() if row.startswith("weiss-6r ")]
+    assert "Textbook 6R of the paper (Weiss, Fig. 1), Puma-like" in line and "none" not in line

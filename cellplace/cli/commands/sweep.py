@@ -19,8 +19,33 @@ from ..render import echo_written, emit_json, fmt, print_table
 __all__ = ["command"]
 
 
+def _keep_text(f):
+    """Keep the text of the option just declared (``--from``) in ``ctx.meta``: the summary line shows
+    the angles as given (``0 180 0``), not the matrix's read-back (``-180 0 -180``, the same frame)."""
+    param = f.__click_params__[-1]
+    parse = param.callback
+
+    def callback(ctx, p, value):
+        ctx.meta[f"cellplace.sweep.{p.name}"] = value
+        return parse(ctx, p, value)
+
+    param.callback = callback
+    return f
+
+
+def given_abc(text, frame):
+    """The a, b, c (deg) of ``text`` ("x y z a b c" as typed), or the frame's read-back if not given."""
+    from ...job import frame_dict
+
+    parts = str(text or "").replace(",", " ").split()
+    if len(parts) == 6:
+        return [float(v) + 0.0 for v in parts[3:]]
+    return frame_dict(frame)["abc"]
+
+
 @click.command(name="sweep")
 @click.argument("robot_spec", metavar="ROBOT")
+@_keep_text
 @frame_option(
     "--from", dest="frame_from", required=True, help="start: TCP frame 'x y z a b c' (mm, deg) in the robot base frame"
 )
@@ -82,7 +107,9 @@ def command(robot_spec, frame_from, frame_to, steps, config, eps, tool, out_dir,
 
     d0, d1 = frame_dict(frame_from), frame_dict(frame_to)
     xyz = " ".join(fmt(v, 1) for v in d0["xyz"])
-    abc = " ".join(fmt(v, 2) for v in d0["abc"])
+    abc = " ".join(
+        fmt(v, 2) for v in given_abc(click.get_current_context().meta.get("cellplace.sweep.frame_from"), frame_from)
+    )
     click.echo(
         f"{robot.name}, configuration {config} ({CONFIG_NAMES[config]}): TCP from ({xyz}) to "
         f"({' '.join(fmt(v, 1) for v in d1['xyz'])}) mm, abc ({abc}) deg, {steps} samples, smoothing eps {eps:g}"
