@@ -326,8 +326,10 @@ RADIANS_TOL = 0.01
 def _numbers(f, n):
     """The ``n`` numbers of ``f`` (a list Field) as floats, or None if it is not such a list."""
     v = f.value
-    if not isinstance(v, list) or len(v) != n or not all(_is_number(x) and math.isfinite(x) for x in v):
+    if not isinstance(v, list) or len(v) != n or not all(_is_number(x) for x in v):
         return None
+    if any(isinstance(x, int) and abs(x) > 10**30 for x in v) or not all(math.isfinite(x) for x in v):
+        return None  # huge or not finite: the range checks' business (an int of 400 digits has no float)
     return [float(x) for x in v]
 
 

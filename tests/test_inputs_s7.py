@@ -314,3 +314,10 @@ def test_robots_lists_the_textbook_robot_by_its_model(runner):
     res = runner.invoke(cli, ["robots"], terminal_width=250)
     (line,) = [row for row in res.output.splitlines() if row.startswith("weiss-6r ")]
     assert "Textbook 6R of the paper (Weiss, Fig. 1), Puma-like" in line and "none" not in line
+
+
+def test_a_huge_or_odd_number_is_still_the_loader_s_error_not_a_crash_of_the_hints():
+    for frame in ("{xyz: [" + "9" * 400 + ", 0, 0]}", "{xyz: [.inf, 0, 0]}", "{xyz: [a, 0, 0]}", '"0.4 0 0 0 x 0"'):
+        with pytest.raises(InputError) as err:
+            parse_job(JOB.replace("frame: {xyz: [450, -50, 0], abc: [0, 0, 0]}", f"frame: {frame}"), file="j.yaml")
+        assert err.value.key.startswith("frame") and "hint:" not in err.value.message
