@@ -341,8 +341,11 @@ def continuity(
                     f" ({travel[e, j] / DEG:.1f}° of travel)"
                 )
             else:  # inside the limits, only more than the close pairs' bound (kind "wrap" all the same)
+                moved, digits = travel[e, j] / DEG, 1
+                while round(moved, digits) <= wrap_travel / DEG and digits < 9:  # never "90.0° (over 90°)"
+                    digits += 1
                 text = (
-                    f"joint {j + 1} moves {travel[e, j] / DEG:.1f}° between {la} and {lb}:"
+                    f"joint {j + 1} moves {moved:.{digits}f}° between {la} and {lb}:"
                     f" {c[i, j] / DEG:.1f}° → {c[k, j] / DEG:.1f}° (over {wrap_travel / DEG:g}°)"
                 )
             events.append(Event("wrap", i, k, (int(j),), (float(travel[e, j]),), text))

@@ -321,3 +321,10 @@ def test_a_huge_or_odd_number_is_still_the_loader_s_error_not_a_crash_of_the_hin
         with pytest.raises(InputError) as err:
             parse_job(JOB.replace("frame: {xyz: [450, -50, 0], abc: [0, 0, 0]}", f"frame: {frame}"), file="j.yaml")
         assert err.value.key.startswith("frame") and "hint:" not in err.value.message
+
+
+def test_a_move_just_over_90_shows_enough_digits_to_be_over_90():
+    q = _q(2)
+    q[:, 0] = np.array([0.0, 90.004]) * DEG
+    (text,) = ct.continuity(q, *L180, index=_row(2)).reasons
+    assert text == "joint 1 moves 90.004° between (0,0) and (0,1): 0.0° → 90.0° (over 90°)"
