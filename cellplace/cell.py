@@ -41,6 +41,7 @@ from .job import (
     BALL_KEYS,
     REQUIRED_HINTS,
     VARIABLES,
+    VARIABLES_TEXT,
     Job,
     OptimizeSpec,
     _check_tool_axis,
@@ -51,11 +52,14 @@ from .job import (
     _read_robot,
     frame_dict,
     frame_yaml,
+    input_hints,
+    issue_hints,
     read_frame,
     read_optimize,
+    unknown_variable,
 )
 from .kinematics import CONFIG_NAMES
-from .plausible import MAX_POSES_ENV, Units, check_job_numbers, max_poses
+from .plausible import MAX_POSES_ENV, Units, check_job_numbers, max_poses, unit_hints, with_hints
 from .robot import is_path_spec
 from .schema import Field, LineDict, load_yaml, parse_yaml
 from .units import MM2, m_to_mm, rad_to_deg, read_units
@@ -204,7 +208,7 @@ def _read_variables(f, allowed_text):
     for v in f.list(min_length=1):
         name = v.string()
         if name not in VARIABLES:
-            raise v.error(f"unknown variable '{name}'; expected a subset of {allowed_text}")
+            raise v.error(unknown_variable(name, allowed_text))
         if name in given:
             raise v.error(f"variable '{name}' given twice")
         given.append(name)
@@ -231,9 +235,20 @@ def _read_bounds(f, variables, length, angle):
 
 
 def cell_from_data(data, file="<job>", job_dir=None):
-    """Build a :class:`Cell` from parsed YAML; every error names file, key path and line."""
+    """Build a :class:`Cell` from parsed YAML; every error names file, key path and line. Numbers
+    that look like metres or radians are hints, as a job's (:func:`cellplace.job.job_from_data`)."""
     file = Path(file)
     job_dir = Path(job_dir) if job_dir is not None else file.parent
+    try:
+        cell = _cell_from_data(data, file, job_dir)
+    except InputError as err:
+        raise with_hints(err, input_hints(data, file, job_dir)) from None
+    top = Field(data, str(file))
+    issue_hints(unit_hints(top, Units(*read_units(top)), cell.robot.geometry.max_wcp_radius))
+    return cell
+
+
+def _cell_from_data(data, file, job_dir):
     top = Field(data, str(file))
     top.mapping(allowed=CELL_KEYS, required=("robot", "stations"), hints=REQUIRED_HINTS)
     length, angle = read_units(top)
@@ -253,7 +268,7 @@ def cell_from_data(data, file="<job>", job_dir=None):
         bf.mapping(allowed=BASE_KEYS)
         base2world = read_frame(bf.get("frame"), default=np.eye(4), **units)
         if bf.has("variables"):
-            base_vars = _read_variables(bf["variables"], "x, y, z, a, b, c (of base2world)")
+            base_vars = _read_variables(bf["variables"], f"{VARIABLES_TEXT} of the robot base in the world")
         base_bounds, _ = _read_bounds(bf.get("bounds"), base_vars, length, angle)
         if bf.has("tolerance"):  # mm and deg as optimize.tolerance (read by the same code)
             only = LineDict({"tolerance": bf.value["tolerance"]})
@@ -264,6 +279,14 @@ def cell_from_data(data, file="<job>", job_dir=None):
     of = top.get("optimize")
     station_gap = None
     if of.value is not None:
+        for key in ("variables", "bounds"):
+            if isinstance(of.value, dict) and key in of.value:
+                raise of.error(
+                    f"a cell has no optimize.{key}: the variables and bounds go with what they move, the robot"
+                    " base (base: {frame: ..., variables: [x, y, a], bounds: {x: [lo, hi]}}) and each station"
+                    " (stations[*].optimize: {variables: [x, y, a], bounds: ...}); docs/job-files.md, Cells",
+                    key=key,
+                )
         of.mapping(allowed=CELL_OPTIMIZE_KEYS)
         if of.has("station_gap"):
             station_gap = of["station_gap"].number(minimum=0) * length
@@ -325,7 +348,7 @@ def cell_from_data(data, file="<job>", job_dir=None):
                     raise o["variables"].error(
                         f"a station relative_to '{parent}' moves with it (a fixed offset); it has no variables of its own"
                     )
-                variables = _read_variables(o["variables"], "x, y, z, a, b, c")
+                variables = _read_variables(o["variables"], f"{VARIABLES_TEXT} of the station's frame")
             _, bounds = _read_bounds(o.get("bounds"), variables, length, angle)
         n_ops = len(op_names)
         slot2box = (position2box[:, None] @ op_tcp2slot[None]).reshape(-1, 4, 4)

@@ -30,7 +30,7 @@ from . import fileschema as fs
 from . import transforms as tf
 from .errors import InputError
 from .kinematics import CONFIG_NAMES, parse_config
-from .plausible import Units, check_job_numbers, check_signature
+from .plausible import Units, check_job_numbers, check_signature, unit_hints, with_hints
 from .robot import Robot, is_path_spec, load_robot
 from .schema import Field, LineDict, key_text, load_yaml, parse_yaml, show
 from .smoothing import DEFAULT_EPS
@@ -521,6 +521,22 @@ def _read_configuration(f):
         ) from None
 
 
+#: the usual other names of the frame's variables (``a`` is the turn about z, the yaw, ...)
+VARIABLE_ALIASES = {
+    "yaw": "a", "rz": "a", "pitch": "b", "ry": "b", "roll": "c", "rx": "c", "tx": "x", "ty": "y", "tz": "z",
+}  # fmt: skip
+#: what the variables are, for messages
+VARIABLES_TEXT = "x, y, z, a, b, c (a = yaw about z, b = pitch about y, c = roll about x: the ABC angles)"
+
+
+def unknown_variable(name, allowed_text):
+    """The message for an unknown optimisation variable ``name``: the usual alias named (``yaw`` -> ``a``)."""
+    alias = VARIABLE_ALIASES.get(str(name).strip().lower())
+    turn = {"a": "the yaw, the turn about z", "b": "the pitch, the turn about y", "c": "the roll, the turn about x"}
+    said = f" did you mean '{alias}' ({turn.get(alias, f'the {alias} translation')})?" if alias else ""
+    return f"unknown variable '{key_text(name)}';{said} expected a subset of {allowed_text}"
+
+
 def read_optimize(f, length=MM, angle=DEG):
     """Parse an ``optimize:`` mapping (mm, deg, or the file's units) into an :class:`OptimizeSpec` (m, rad)."""
     if f.value is None:
@@ -532,7 +548,7 @@ def read_optimize(f, length=MM, angle=DEG):
         for v in f["variables"].list(min_length=1):
             name = v.string()
             if name not in VARIABLES:
-                raise v.error(f"unknown variable '{name}'; expected a subset of {', '.join(VARIABLES)}")
+                raise v.error(unknown_variable(name, VARIABLES_TEXT))
             if name in given:
                 raise v.error(f"variable '{name}' given twice")
             given.append(name)
@@ -662,9 +678,47 @@ def _read_table(f, length):
 
 
 def job_from_data(data, file="<job>", job_dir=None):
-    """Build a :class:`Job` from parsed YAML (mm, deg); every error names file, key path, line."""
+    """Build a :class:`Job` from parsed YAML (mm, deg); every error names file, key path, line.
+
+    Numbers that look like metres or radians (:func:`cellplace.plausible.unit_hints`) are issued
+    as :class:`~cellplace.errors.InputHint` warnings (the command line prints ``hint:`` lines),
+    or join the error the file then fails with."""
     file = Path(file)
     job_dir = Path(job_dir) if job_dir is not None else file.parent
+    try:
+        job = _job_from_data(data, file, job_dir)
+    except InputError as err:
+        raise with_hints(err, input_hints(data, file, job_dir)) from None
+    top = Field(data, str(file))
+    issue_hints(unit_hints(top, Units(*read_units(top)), job.robot.geometry.max_wcp_radius))
+    return job
+
+
+def input_hints(data, file, job_dir):
+    """The unit hints of a job or cell file that failed to load (none if even its units or robot do not read)."""
+    top = Field(data, str(file))
+    try:
+        u = Units(*read_units(top))
+    except InputError:
+        return []
+    reach = None
+    if isinstance(data, dict) and "robot" in data:
+        try:
+            reach = _read_robot(top["robot"], job_dir)[1].geometry.max_wcp_radius
+        except InputError:
+            pass
+    return unit_hints(top, u, reach)
+
+
+def issue_hints(hints):
+    """Each of ``hints`` (InputHint) as a warning: the command line prints it as a ``hint:`` line."""
+    import warnings
+
+    for h in hints:
+        warnings.warn(h, stacklevel=3)
+
+
+def _job_from_data(data, file, job_dir):
     top = Field(data, str(file))
     if isinstance(data, dict) and "stations" in data:  # a cell: cellplace/cell.py reads it
         raise top.error("a cell job (several stations): read it with cellplace.cell.load_cell", key="stations")
