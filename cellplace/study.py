@@ -371,7 +371,9 @@ def run_variant(payload):
     (``feasible``, ``proved_infeasible``, ``not_found``), ``proof`` (the certificate's kind
     or None), ``configuration``, ``distance_mm`` (to C0; angles at the job's angle_scale),
     ``worst_margin_deg``, ``poses_feasible``, ``poses``, ``held_mm`` / ``held_deg``
-    (the uniform tolerance held, or None), ``tolerance_requested_held`` (None without one),
+    (the uniform tolerance held, or None), ``held_lower_bound`` (True: the tolerance search's
+    ceiling held, ``held_mm`` is a lower bound -- shown ``≥ 100.0``; None without a tolerance),
+    ``tolerance_requested_held`` (None without one),
     ``frame`` (``xyz`` mm, ``abc`` deg), ``digest``; and ``timing`` (seconds; left out of
     the tables). A pure function of the payload: the same record wherever it runs.
     """
@@ -412,6 +414,8 @@ def run_variant(payload):
         "poses": int(after.n),
         "held_mm": None if held is None else _r(held.held / MM),
         "held_deg": None if held is None else _r(held.held_angle / DEG),
+        # the bisection's ceiling held (nothing failed up to it): held_mm is a lower bound, it may hold more
+        "held_lower_bound": None if held is None else held.beyond is None,
         "tolerance_requested_held": result.tolerant,
         "frame": {"xyz": frame["xyz"], "abc": frame["abc"]},
         "digest": payload["digest"],
@@ -608,6 +612,7 @@ CSV_FIXED = [
     "poses",
     "held_mm",
     "held_deg",
+    "held_lower_bound",
     "tolerance_requested_held",
     "x_mm",
     "y_mm",
@@ -637,10 +642,17 @@ def table_rows(study, records):
     for r in records:
         fr = r["frame"]
         row = [r["variant"], *[_cell(r["axes"][k]) for k in labels]]
-        row += [_cell(r[k]) for k in CSV_FIXED[1:12]]
+        row += [_cell(r.get(k)) for k in CSV_FIXED[1:13]]  # (held_lower_bound: missing in older records)
         row += [_cell(v) for v in [*fr["xyz"], *fr["abc"]]]
         rows.append(row)
     return header, rows
+
+
+def held_text(r):
+    """A record's ``held_mm`` on screen: ``≥ 100.0`` when it is the tolerance search's ceiling (a
+    lower bound, ``held_lower_bound``: it may hold more), else the figure; empty without one."""
+    text = _cell(r.get("held_mm"))
+    return f"\u2265 {text}" if text and r.get("held_lower_bound") else text
 
 
 def table_record(r):

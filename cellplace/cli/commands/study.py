@@ -102,9 +102,10 @@ def command(study_file, jobs, scheduler, out_dir, no_plots, as_json):
         header, rows = st.table_rows(study, records)
         keep = [header.index(k) for k in ["variant", *[a[0] for a in study.axes], "feasible", "verdict"]]
         keep += [header.index(k) for k in ("distance_mm", "worst_margin_deg", "held_mm")]
+        held = header.index("held_mm")  # a lower bound at the tolerance search's ceiling: "≥ 100.0"
         print_table(
             [header[i] for i in keep],
-            [[row[i] for i in keep] for row in rows],
+            [[st.held_text(r) if i == held else row[i] for i in keep] for row, r in zip(rows, records)],
             styles=["green" if r["feasible"] else "red" for r in records],
             title=f"Study {study.name}: {n_ok}/{n_total} feasible ({n_run} run now, {n_total - n_run} kept)",
         )
