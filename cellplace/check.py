@@ -616,9 +616,13 @@ def csv_rows(res, start=0, stop=None):
     """CSV rows (lists of strings, :data:`CSV_COLUMNS` order), one per pose; mm and deg.
 
     A pose out of reach has no joint solution: its ``q1_deg`` .. ``q6_deg``,
-    ``within_limits``, ``margin_deg`` and ``margin_joint`` are empty and
-    ``q_virtual_deg`` holds the virtual robot's six joints (space-separated; they
-    show how the stretched/folded arm points, they are not a solution).
+    ``within_limits``, ``margin_deg`` and ``margin_joint`` are empty, and so are the
+    singularity and manipulability values of those joints (``wrist_sin_q5``,
+    ``elbow_bend_deg``, ``yoshikawa``, ``inverse_condition``; ``shoulder_mm`` is the
+    target's and stays); ``q_virtual_deg`` holds the virtual robot's six joints
+    (space-separated; they show how the stretched/folded arm points, they are not a
+    solution). ``step_deg`` and ``step_joint`` are empty for the first pose of the
+    visiting order (no previous pose) and without a motion record.
 
     Poses ``start`` to ``stop`` (default: all); :func:`iter_csv_rows` gives them block by block.
     """
@@ -629,6 +633,7 @@ def csv_rows(res, start=0, stop=None):
     names = res.job.operation_names
     reasons = res.reasons
     step, step_joint = _step_from_previous(res)
+    has_step = res.motion is not None
     breaks = res.motion.pose_reasons if res.motion is not None else [[] for _ in range(res.n)]
     rows = []
     for n, i in enumerate(range(start, stop)):
@@ -650,14 +655,14 @@ def csv_rows(res, start=0, stop=None):
                 str(int(res.margin_joint[i]) + 1) if reach else "",
                 *(f"{x:.6f}" for x in xyz[n]),
                 *(f"{x:.6f}" for x in abc[n]),
-                f"{res.wrist[i]:.6g}",
-                f"{res.shoulder[i] / MM:.6f}",
-                f"{res.elbow_bend[i] / DEG:.6f}",
-                f"{res.yoshikawa[i]:.6g}",
-                f"{res.inv_condition[i]:.6g}",
+                f"{res.wrist[i]:.6g}" if reach else "",  # the virtual robot's: no joint solution
+                f"{res.shoulder[i] / MM:.6f}",  # the target's WCP: also out of reach
+                f"{res.elbow_bend[i] / DEG:.6f}" if reach else "",
+                f"{res.yoshikawa[i]:.6g}" if reach else "",
+                f"{res.inv_condition[i]:.6g}" if reach else "",
                 "; ".join(reasons[i]),
-                f"{step[i] / DEG:.6f}",
-                str(int(step_joint[i]) + 1) if i else "",
+                f"{step[i] / DEG:.6f}" if i and has_step else "",  # the first pose has no previous one
+                str(int(step_joint[i]) + 1) if i and has_step else "",
                 "; ".join(breaks[i]),
             ]
         )
