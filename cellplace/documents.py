@@ -488,18 +488,87 @@ def verdict_of(result, after, configurations=None):
     return "not_found", starts, None
 
 
+def run_kinds(runs):
+    """How many of a search record's ``runs`` are of each kind: ``c0`` (``from_c0``: C0, or a
+    cell's start frames), ``ball`` (``ball_round``: multistart's ball round; ``rounds`` how many
+    rounds), ``wide``
+    (``wide_from``: a wide re-solve) and ``starts`` (the global stage's starts: the rest)."""
+    c0 = sum(1 for r in runs if r.get("from_c0"))
+    ball = sum(1 for r in runs if r.get("ball_round") is not None)
+    wide = sum(1 for r in runs if r.get("wide_from") is not None)
+    rounds = len({r["ball_round"] for r in runs if r.get("ball_round") is not None})
+    return {"c0": c0, "starts": len(runs) - c0 - ball - wide, "ball": ball, "wide": wide, "rounds": rounds}
+
+
+def _plural(n, word):
+    return f"{n} {word}{'' if n == 1 else 's'}"
+
+
+def runs_text(total, runs, origin="C0", rest="", over=""):
+    """``12 runs (C0, 4 starts, 4 in the ball round, 3 wide re-solves)``: ``total`` local runs,
+    split by kind (:func:`run_kinds`) over the search records' ``runs`` (one list: every record
+    concatenated; None: no record, the run from ``origin`` only). ``origin`` names where run 0
+    starts (``C0``; a cell's ``the start frames``); ``over`` follows the count (``over 8
+    configurations``); runs counted in ``total`` but in no record are ``total - len(runs)``,
+    named by ``rest`` (e.g. ``in other combinations of configurations``)."""
+    head = f"{_plural(total, 'run')}{' ' + over if over else ''}"
+    if runs is None:
+        return f"{head} ({origin})" if total == 1 else head
+    k = run_kinds(runs)
+    parts = []
+    if k["c0"]:
+        parts.append(origin if k["c0"] == 1 else f"{k['c0']} from {origin}")
+    if k["starts"]:
+        parts.append(_plural(k["starts"], "start"))
+    if k["ball"]:
+        parts.append(f"{k['ball']} in the ball round{'s' if k['rounds'] > 1 else ''}")
+    if k["wide"]:
+        parts.append(_plural(k["wide"], "wide re-solve"))
+    if total > len(runs):
+        parts.append(f"{total - len(runs)} {rest or 'more'}")
+    return f"{head} ({', '.join(parts)})"
+
+
+def result_runs_text(result, configurations=None):
+    """:func:`runs_text` of an optimisation (a job's): ``result.starts`` runs (summed over the
+    eight configurations of ``--config auto``) split by kind from their search records."""
+    results = [result] if configurations is None else list(configurations)
+    total = int(sum(int(r.starts) for r in results))
+    recs = [getattr(r, "search", None) for r in results]
+    runs = None if not all(recs) else [run for rec in recs for run in rec["runs"]]
+    over = "" if configurations is None else f"over {len(configurations)} configurations"
+    return runs_text(total, runs, over=over)
+
+
+def search_seconds(result, configurations=None):
+    """The whole search's seconds: the result's (its call: every run, the proof), summed over the
+    eight configurations of ``--config auto`` (the chosen one's alone is one eighth of the search)."""
+    if configurations is None:
+        return float(result.seconds)
+    return float(sum(float(r.seconds) for r in configurations))
+
+
+def cell_message(message):
+    """A cell's status message: :data:`cellplace.optimize.result.STATUS`'s text with "C0" said
+    as the cell's start, the start frames (:data:`~cellplace.optimize.result.CELL_STATUS`);
+    any other text unchanged."""
+    from .optimize import result as rs
+
+    for code, text in rs.STATUS.items():
+        if message == text:
+            return rs.CELL_STATUS[code]
+    return message
+
+
 def verdict_text(result, after, configurations=None):
     """The one-line verdict of ``optimize`` (terminal summary, report.md, JSON ``summary``).
 
-    Never a solver message: ``feasible frame found from N starts: …`` /
-    ``no feasible frame exists: <proof>`` / ``no feasible frame found from N starts; best
+    Never a solver message: ``feasible frame found from N runs (C0, k starts, ...): …`` /
+    ``no feasible frame exists: <proof>`` / ``no feasible frame found from N runs (C0, k starts, ...); best
     frame xyz (…) mm, abc (…) deg with k poses failing``.
     """
     verdict, starts, proof = verdict_of(result, after, configurations)
-    runs = f"{starts} start{'s' if starts != 1 else ''}"
-    where = f"configuration{'s' if configurations is not None else ''}"
-    if configurations is not None:
-        runs += f" over {len(configurations)} {where}"
+    runs = result_runs_text(result, configurations)
     if verdict == "feasible":
         return f"feasible frame found from {runs}: {_frame_short(result.frame)}, {after.n}/{after.n} poses feasible"
     if verdict == "proved_infeasible":
@@ -728,12 +797,22 @@ def cell_verdict_of(out, after):
     return "not_found", starts
 
 
+def cell_runs_text(out):
+    """:func:`runs_text` of a cell's optimisation: its runs from the start frames and the global
+    stage's starts (the chosen combination of configurations' record; with ``configuration:
+    auto`` the other combinations' runs are counted, not split)."""
+    starts = int(getattr(out.result, "starts", 1) or 1)
+    rec = getattr(out.result, "search", None)
+    runs = rec["runs"] if rec else None
+    return runs_text(starts, runs, origin="the start frames", rest="in other combinations of configurations")
+
+
 def cell_verdict_text(out, after):
     """The one-line verdict of a cell's ``optimize`` (terminal, report.md, JSON ``summary``), as a
-    job's (:func:`verdict_text`): ``feasible placement found from N starts: …`` / ``no feasible
-    frame exists: <proof>`` / ``no feasible frame found from N starts; best: …``."""
+    job's (:func:`verdict_text`): ``feasible placement found from N runs (the start frames, k starts): …`` / ``no feasible
+    frame exists: <proof>`` / ``no feasible frame found from N runs (the start frames, k starts); best: …``."""
     verdict, starts = cell_verdict_of(out, after)
-    runs = f"{starts} start{'s' if starts != 1 else ''}"
+    runs = cell_runs_text(out)
     if verdict == "feasible":
         return (
             f"feasible placement found from {runs}: robot base {_frame_short(out.base2world)}, "
@@ -789,7 +868,7 @@ def cell_search_record(out):
             "distance_to_initial_mm": round(float(m_to_mm(r["distance"])), 6),
             "objective_value": r["fun"],
             "status": r["status"],
-            "message": r["message"],
+            "message": cell_message(r["message"]),
             "iterations": r["nit"],
             "evaluations": r["nfev"],
         }
@@ -818,6 +897,7 @@ def cell_optimize_record(cell, out, before, after, timing=True):
     from .cell import cell_optimize_document
 
     doc = cell_optimize_document(cell, out, before, after)
+    doc["message"] = cell_message(doc["message"])  # "feasible at the start frames", not "at C0"
     verdict, starts = cell_verdict_of(out, after)
     proof = out.result.proof if verdict == "proved_infeasible" else None
     doc.update({"verdict": verdict, "starts": starts, "proof": proof, "summary": cell_verdict_text(out, after)})

@@ -24,7 +24,15 @@ from pathlib import Path
 import numpy as np
 
 from . import check as chk
-from .documents import configuration_summaries, objective_value, search_record, verdict_of, verdict_text
+from .documents import (
+    configuration_summaries,
+    objective_value,
+    result_runs_text,
+    search_record,
+    search_seconds,
+    verdict_of,
+    verdict_text,
+)
 from .fileio import staged_directory, write_csv_text
 from .job import frame_dict
 from .kinematics import CONFIG_NAMES
@@ -101,6 +109,15 @@ def _run_label(r):
     return f"{r['start']} (from {r['wide_from']}'s end, travel {r['travel_deg']:.0f}°)"
 
 
+def _run_feasible_md(r):
+    """A search run's "result feasible" cell: ``yes``, ``no (k failing)``, or, every pose feasible
+    but the run not (its motion: the only other part of the exact check), ``no (not one motion)``
+    (the run records keep no break: the chosen run's are under "Motion")."""
+    if r["feasible"]:
+        return "yes"
+    return f"no ({r['failing']} failing)" if r["failing"] else "no (not one motion)"
+
+
 def _f(x, digits=1):
     """``x`` with ``digits`` decimals, never ``-0.0``."""
     return f"{round(float(x), digits) + 0.0:.{digits}f}"
@@ -142,10 +159,11 @@ def report_markdown(job, result, before, after, configurations=None, plot_files=
     d0 = frame_dict(job.box2world)
     obj = objective_value(result, after)
     verdict_key, n_starts, _ = verdict_of(result, after, configurations)
+    runs = result_runs_text(result, configurations)
     verdict = {
         "feasible": "**feasible**",
         "proved_infeasible": "**no feasible frame exists** (proved)",
-        "not_found": f"**no feasible frame found** from {n_starts} starts (not a proof that none exists)",
+        "not_found": f"**no feasible frame found** from {runs} (not a proof that none exists)",
     }[verdict_key]
     L = []
     L.append(f"# cellplace optimize: {job.name}")
@@ -188,8 +206,8 @@ def report_markdown(job, result, before, after, configurations=None, plot_files=
         ["solver", result.solver],
         ["configuration", f"{result.configuration} ({CONFIG_NAMES[result.configuration]})"],
         ["feasible (exact check)", "yes" if result.feasible else "no"],
-        ["iterations", str(result.nit)],
-        ["evaluations", str(result.nfev)],
+        ["iterations (chosen run)", str(result.nit)],
+        ["evaluations (chosen run)", str(result.nfev)],
         ["objective", f"{obj['name']}: {obj['description']}"],
         ["objective value", _value_md(obj["value"], unit) + (f" ({obj['note']})" if obj.get("note") else "")],
         [
@@ -197,11 +215,11 @@ def report_markdown(job, result, before, after, configurations=None, plot_files=
             f"{_f(result.distance / MM, 3)} mm (angles count {_f(job.optimize.angle_scale / MM, 0)} mm per rad)",
         ],
         ["worst joint margin", _worst_margin_md(after)],
-        ["solver message", str(result.message)],
-        ["verdict", f"{verdict_key} ({n_starts} start{'' if n_starts == 1 else 's'})"],
+        ["solver message (chosen run)", str(result.message)],
+        ["verdict", f"{verdict_key} (from {runs})"],
     ]
     if timing:
-        rows.append(["timing", f"{result.seconds:.3f} s"])
+        rows.append(["timing (whole search)", f"{search_seconds(result, configurations):.3f} s"])
     for ph in result.phases:
         eps = f", eps = {ph['eps']:g}" if "eps" in ph else ""
         rows.append(
@@ -232,7 +250,7 @@ def report_markdown(job, result, before, after, configurations=None, plot_files=
                 [
                     "C0" if r["from_c0"] else _run_label(r),
                     ", ".join(_f(v, 1) for v in fr["xyz"]) + " / " + ", ".join(_f(v, 2) for v in fr["abc"]),
-                    "yes" if r["feasible"] else f"no ({r['failing']} failing)",
+                    _run_feasible_md(r),
                     _f(r["distance_to_initial_mm"], 1),
                     str(r["iterations"]),
                     "chosen start" if r["start"] == rec["chosen"] else "",
@@ -529,15 +547,15 @@ def cell_report_markdown(cell, out, before, after, plot_files=(), timing=True):
     ``out`` a :class:`~cellplace.optimize.cell.CellResult`; ``before`` / ``after`` the
     :class:`~cellplace.cell.CellCheck` at the start and at the optimum."""
     from .cell import _objective
-    from .documents import cell_verdict_of, cell_verdict_text
+    from .documents import cell_message, cell_runs_text, cell_verdict_of, cell_verdict_text
 
     r = out.result
     verdict_key, starts = cell_verdict_of(out, after)
+    runs = cell_runs_text(out)
     verdict = {
         "feasible": "**feasible**",
         "proved_infeasible": "**no feasible frame exists** (proved)",
-        "not_found": f"**no feasible frame found** from {starts} start{'s' if starts != 1 else ''} "
-        "(not a proof that none exists)",
+        "not_found": f"**no feasible frame found** from {runs} (not a proof that none exists)",
     }[verdict_key]
     if verdict_key == "not_found" and not after.tolerance_held:  # which requested tolerance, and why
         from .cell import tolerance_causes
@@ -623,18 +641,18 @@ def cell_report_markdown(cell, out, before, after, plot_files=(), timing=True):
         ["objective", str(obj["name"])],
         ["objective value", _value_md(obj["value"], unit)],
         ["feasible (exact check)", "yes" if after.feasible else "no"],
-        ["iterations", str(r.nit)],
-        ["evaluations", str(r.nfev)],
+        ["iterations (chosen run)", str(r.nit)],
+        ["evaluations (chosen run)", str(r.nfev)],
         [
             "distance to the start",
             f"{_f(r.distance / MM, 3)} mm (angles count {_f(cell.optimize.angle_scale / MM, 0)} mm per rad)",
         ],
         ["worst joint margin", worst_text],
-        ["solver message", str(r.message)],
-        ["verdict", f"{verdict_key} ({starts} start{'s' if starts != 1 else ''})"],
+        ["solver message (chosen run)", cell_message(str(r.message))],
+        ["verdict", f"{verdict_key} (from {runs})"],
     ]
     if timing:
-        srows.append(["timing", f"{r.seconds:.3f} s"])
+        srows.append(["timing (whole search)", f"{r.seconds:.3f} s"])
     L.append(_md_table(["", ""], srows))
     L.append("")
     failing = []

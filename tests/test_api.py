@@ -37,7 +37,9 @@ def test_the_documented_example_runs(monkeypatch):
     assert "<python>: box.counts[0]: expected a whole number, got 4.5, which has a fractional part" in text
     # the cell example
     assert "26/55 poses feasible over 3 stations: input NOT feasible (17/40); fixture ok (3/3)" in text
-    assert re.search(r"feasible placement found from \d+ starts?: robot base xyz \(", text)  # the global stage's
+    assert re.search(
+        r"feasible placement found from \d+ runs? \([^)]*\): robot base xyz \(", text
+    )  # the global stage's
     assert re.search(r"^input: 40/40 poses, frame 350 -650 0 0 0 0, worst margin \d", text, flags=re.M)
     assert re.search(r"^output: 12/12 poses, frame ", text, flags=re.M)
     assert "['poses.csv', 'report.md', 'result.yaml']" in text

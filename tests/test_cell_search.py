@@ -597,14 +597,22 @@ def test_not_found_cell_says_no_feasible_frame_found_from_n_starts(runner, tmp_p
     doc = json.loads(res.stdout)
     n = doc["starts"]
     assert n > 1 and doc["verdict"] == "not_found" and doc["proof"] is None
-    assert doc["summary"].startswith(f"no feasible frame found from {n} starts; best: robot base ")
+    assert doc["summary"].startswith(
+        f"no feasible frame found from {n} runs (the start frames, {n - 1} start{'s' if n > 2 else ''}); best: robot base "
+    )
     assert doc["search"]["certificate"] is None and len(doc["search"]["runs"]) == n
     assert set(doc["search"]["runs"][0]["start_variables"]) == {"base.x", "base.y"}
     report = (tmp_path / "out" / "report.md").read_text(encoding="utf-8")
-    assert f"**no feasible frame found** from {n} starts (not a proof that none exists)" in report
+    assert (
+        f"**no feasible frame found** from {n} runs (the start frames, {n - 1} start{'s' if n > 2 else ''}) (not a proof that none exists)"
+        in report
+    )
     assert f"Verdict: {doc['summary']}" in report and "proved" not in report
     text = runner.invoke(cli, ["optimize", str(path)])
-    assert f"verdict: no feasible frame found from {n} starts; best: robot base" in text.stdout
+    assert (
+        f"verdict: no feasible frame found from {n} runs (the start frames, {n - 1} start{'s' if n > 2 else ''}); best: robot base"
+        in text.stdout
+    )
 
 
 def test_proved_cell_shows_the_proof_in_text_json_and_report(runner, tmp_path):

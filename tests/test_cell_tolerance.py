@@ -379,7 +379,7 @@ def test_base_tolerance_not_held_makes_the_cell_not_feasible():
 
     out = SimpleNamespace(result=SimpleNamespace(starts=1), base2world=cell.base2world)
     text = cell_verdict_text(out, checked)
-    assert text.startswith("no feasible frame found from 1 start;") and "with 0 poses failing" in text
+    assert text.startswith("no feasible frame found from 1 run (the start frames);") and "with 0 poses failing" in text
     cause = text.split("; requested tolerance NOT held: ")[1]
     assert cause.startswith("robot base (requested ±(5 5 5) mm / ±(0 0 0) deg, holds ±0.") and cause.endswith(")")
     from cellplace.cell import station_labels

@@ -2,6 +2,7 @@
 
 import csv
 import json
+import re
 
 import pytest
 from conftest import JOBS
@@ -58,7 +59,7 @@ def test_paper_job_feasible_with_both_solvers(paper_run):
     assert result.exit_code == 0, result.output
     text = result.output
     assert "feasible: yes (exact check: 30/30 poses feasible)" in text
-    assert f"solver: {solver}, " in text and " iterations, " in text and " evaluations, " in text
+    assert f"solver: {solver}; chosen run: " in text and " iterations, " in text and " evaluations (" in text
     assert "initial frame C0: xyz (1500.0 0.0 0.0) mm" in text and "0/30 poses feasible" in text
     for word in ("optimum C:", "distance to C0:", "worst joint-limit margin:"):
         assert word in text
@@ -260,12 +261,14 @@ def test_no_timing_two_runs_print_the_same_bytes(runner, tmp_path):
     assert list(tdoc)[-1] == "timing" and tdoc["timing"]["seconds"] >= 0
     assert tdoc["timing"]["tolerance_seconds"] >= 0 and "seconds" not in tdoc["tolerance"]  # timed apart
     assert {k: v for k, v in tdoc.items() if k != "timing"} == doc  # nothing else differs
-    assert b"| timing |" in (out / "report.md").read_bytes()
+    assert b"| timing (whole search) |" in (out / "report.md").read_bytes()
 
     text = runner.invoke(cli_mod.cli, ["optimize", str(PAPER), "--no-timing"])
     again = runner.invoke(cli_mod.cli, ["optimize", str(PAPER), "--no-timing"])
-    assert text.exit_code == 0 and text.stdout == again.stdout and " s (" not in text.stdout
-    assert " s (" in runner.invoke(cli_mod.cli, ["optimize", str(PAPER)]).stdout
+    assert text.exit_code == 0 and text.stdout == again.stdout and not re.search(r"runs, [\d.]+ s$", text.stdout, re.M)
+    assert re.search(
+        r"whole search: \d+ runs, [\d.]+ s$", runner.invoke(cli_mod.cli, ["optimize", str(PAPER)]).stdout, re.M
+    )
 
 
 def test_check_json_has_version(runner):

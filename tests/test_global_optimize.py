@@ -257,7 +257,7 @@ def test_cli_verdict_and_options(tmp_path):
     assert res.exit_code == 1, res.output
     doc = json.loads(res.output)
     assert doc["verdict"] == "not_found" and doc["starts"] == 1 and doc["proof"] is None
-    assert doc["summary"].startswith("no feasible frame found from 1 start; best frame xyz (")
+    assert doc["summary"].startswith("no feasible frame found from 1 run (C0); best frame xyz (")
     assert doc["summary"].endswith(f"with {doc['n_poses'] - doc['n_feasible']} poses failing")
     assert doc["search"]["skipped"].startswith("starts: 0") and len(doc["search"]["runs"]) == 1
     res = runner.invoke(main, ["optimize", str(JOBS / "impossible.yaml"), "--starts", "1", "--candidates", "64"])

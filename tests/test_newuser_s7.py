@@ -250,7 +250,7 @@ def test_report_of_a_feasible_c0_says_the_search_was_skipped_not_scored(tmp_path
     r = run("optimize", job, "--out", out, "--no-plots", "--no-timing")
     assert r.exit_code == 0, r.output
     report = (out / "report.md").read_text(encoding="utf-8")
-    assert "| verdict | feasible (1 start) |" in report
+    assert "| verdict | feasible (from 1 run (C0)) |" in report
     assert "candidate frames scored" not in report
     assert "Global stage skipped: C0 is feasible" in report and "its budget: 2048 candidate frames" in report
     other = run("optimize", JOBS / "paper-5x6.yaml", "--out", tmp_path / "paper", "--no-plots", "--no-timing")
@@ -258,8 +258,8 @@ def test_report_of_a_feasible_c0_says_the_search_was_skipped_not_scored(tmp_path
     paper = (tmp_path / "paper" / "report.md").read_text(encoding="utf-8")
     assert "2048 candidate frames scored (seed 0)" in paper and "Global stage skipped" not in paper
     # the paper job runs C0, the global stage's starts and the ball round's: a plural count
-    assert re.search(r"\| verdict \| feasible \((\d+) starts\) \|", paper)
-    assert int(re.search(r"feasible \((\d+) starts\)", paper).group(1)) > 1
+    assert re.search(r"\| verdict \| feasible \(from (\d+) runs \(C0, \d+ starts, \d+ in the ball round\)\) \|", paper)
+    assert int(re.search(r"feasible \(from (\d+) runs", paper).group(1)) > 1
 
 
 # ---------------------------------------------------------------------------- an optimum on the edge

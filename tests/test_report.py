@@ -157,9 +157,9 @@ def test_report_md(paper, paper_out):
     assert "poses.csv" in links
     for link in links:
         assert (out / link).is_file(), link
-    for needle in ("slsqp", CONFIG_NAMES[result.configuration], f"| iterations | {result.nit} |"):
+    for needle in ("slsqp", CONFIG_NAMES[result.configuration], f"| iterations (chosen run) | {result.nit} |"):
         assert needle in text
-    assert f"| evaluations | {result.nfev} |" in text
+    assert f"| evaluations (chosen run) | {result.nfev} |" in text
     assert "distance to C0" in text and "worst joint margin" in text
     # the per-pose table: one row per pose
     assert len(re.findall(r"^\| \(\d+,\d+\) \| (ok|FAIL) \|", text, flags=re.M)) == after.n

@@ -72,7 +72,7 @@ def test_report_md_is_written_with_the_cell_files(three):
     assert f"Verdict: {doc['summary']}" in text
     assert "![Plan view (top)" in text and "(plan.png)" in text
     assert "## Poses still failing" not in text
-    assert re.search(r"^\| timing \| \d+\.\d{3} s \|$", text, flags=re.M)
+    assert re.search(r"^\| timing \(whole search\) \| \d+\.\d{3} s \|$", text, flags=re.M)
 
 
 def test_report_md_stations_match_result_yaml_and_the_csv(three):
@@ -108,7 +108,7 @@ def test_report_md_stations_match_result_yaml_and_the_csv(three):
     solver = dict((r[0], r[1]) for r in _table(text, "Solver"))
     n = doc["starts"]  # 1 when every global start is joined to the run from the start frames (cellsearch)
     assert (
-        solver["verdict"] == f"feasible ({n} start{'s' if n != 1 else ''})"
+        solver["verdict"].startswith(f"feasible (from {n} run{'s' if n != 1 else ''} (the start frames")
         and solver["feasible (exact check)"] == "yes"
     )
     assert solver["distance to the start"].startswith(f"{doc['distance_to_initial_mm']:.3f} mm")
@@ -144,7 +144,7 @@ def test_no_timing_report_is_the_same_bytes_twice(runner, tmp_path):
         assert res.exit_code == 0, res.output
         assert ", 0." not in res.stdout.split("solver: ")[1].split("(")[0]  # no seconds on screen
     a, b = ((tmp_path / n / "report.md").read_text(encoding="utf-8") for n in ("a", "b"))
-    assert a == b and "| timing |" not in a
+    assert a == b and "| timing" not in a
     assert "- free variables: none (fixed)" in a
 
 

@@ -241,7 +241,7 @@ def _wide_pass(problem, solver, maxiter, runs, left, progress, travel=WIDE_TRAVE
     for n, j in enumerate(picked, start=1):
         if left() is not None and left() <= 0:
             break
-        cb = None if progress is None else (lambda ph, it, val, n=n: progress(f"wide {n}/{len(picked)} {ph}", it, val))
+        cb = _labelled(progress, f"wide re-solve {n}/{len(picked)}")
         out.append(
             (
                 j,
@@ -298,7 +298,7 @@ def _ball_rounds(problem, solver, maxiter, budget, runs, left, progress):
                 if left() is not None and left() <= 0:
                     X, sc = X[: i - 1], sc[: i - 1]
                     break
-                cb = None if progress is None else (lambda ph, it, v, i=i, n=n: progress(f"ball {n} {i} {ph}", it, v))
+                cb = _labelled(progress, f"ball round {n} start {i}/{len(X)}")
                 res.append(
                     optimize(problem, solver, "nearest", maxiter, cb, report_tolerance=False, x0=x, max_seconds=left())
                 )
@@ -334,10 +334,13 @@ def _local(problem, solver, objective, maxiter, max_seconds, x0):
     )
 
 
-def _labelled(progress, i, n):
+def _labelled(progress, label):
+    """``progress`` with ``label`` before each phase: the run's kind and number as the verdict counts
+    them (documents.runs_text: ``C0``, the global stage's ``start 2/4``, ``ball round 1 start 3/4``,
+    ``wide re-solve 1/2``), or None without a callback."""
     if progress is None:
         return None
-    return lambda phase, it, val: progress(f"start {i}/{n} {phase}", it, val)
+    return lambda phase, it, val: progress(f"{label} {phase}", it, val)
 
 
 def _skip_reason(first, objective, budget, problem):
@@ -424,7 +427,7 @@ def _optimize_global(
         solver=solver,
         objective=objective,
         maxiter=maxiter,
-        progress=progress,
+        progress=_labelled(progress, "C0"),
         report_tolerance=False,
         max_seconds=max_seconds,
     )
@@ -461,7 +464,7 @@ def _optimize_global(
                 if left() is not None and left() <= 0:
                     X, sc = X[: i - 1], sc[: i - 1]  # the time budget ran out: no further start
                     break
-                cb = _labelled(progress, i, n)
+                cb = _labelled(progress, f"start {i}/{n}")
                 runs.append(
                     optimize(problem, solver, objective, maxiter, cb, report_tolerance=False, x0=x, max_seconds=left())
                 )

@@ -9,6 +9,7 @@ import numpy as np
 __all__ = [
     "Result",
     "STATUS",
+    "CELL_STATUS",
     "SUCCESS",
     "CONVERGED",
     "START_FEASIBLE",
@@ -54,6 +55,12 @@ STATUS = {
     TIME_INFEASIBLE: "no feasible frame found before the time budget (optimize.max_seconds) ran out",
     TIME_KEPT_PHASE1: "the time budget (optimize.max_seconds) ran out in the objective's phase: kept the "
     "feasibility phase's feasible frame",
+}
+#: status code -> a cell's message: its start is the stations' start frames, not a C0
+CELL_STATUS = {
+    **STATUS,
+    START_FEASIBLE: "feasible at the start frames (within the bounds): kept them",
+    ON_LINE_TO_C0: "the objective's phase ended infeasible: kept the feasible layout nearest the start frames on its way",
 }
 #: what a result says about the job: a verified feasible frame; a proof that none exists;
 #: or none found from ``Result.starts`` starts (which proves nothing)

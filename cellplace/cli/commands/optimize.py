@@ -299,16 +299,28 @@ def _optimize_cell(
         click.secho(f"verdict: {cell_verdict_text(out, after)}", fg="green" if after.feasible else "red")
         print_cell_edge_note(cell, after)
         scale = m_to_mm(cell.optimize.angle_scale)
+        from ...documents import cell_message
+
         click.echo(
-            f"solver: {r.solver}, {r.nit} iterations, {r.nfev} evaluations"
-            + (f", {r.seconds:.3f} s" if timing else "")
-            + f" ({r.message}); "
+            solver_line(r, r.starts, r.seconds if timing else None, cell_message(r.message)) + "; "
             f"distance to the start: {m_to_mm(r.distance):.1f} mm (angles counted at {scale:g} mm/rad)"
         )
         echo_written(written)
         for m in kept["messages"]:
             click.secho(m, fg=None if keep_ok else "red", err=not keep_ok)
     click.get_current_context().exit(EXIT_OK if after.feasible and keep_ok else EXIT_INFEASIBLE)
+
+
+def solver_line(result, runs, seconds=None, message=None):
+    """``solver: slsqp; chosen run: 47 iterations, 61 evaluations (converged: ...); whole search:
+    7 runs, 0.760 s``: the iterations and evaluations are the chosen run's, the ``runs`` (the
+    verdict line splits them by kind) and the seconds (None: left out, ``--no-timing``) the whole
+    search's; ``message`` (default the result's) is the chosen run's status."""
+    return (
+        f"solver: {result.solver}; chosen run: {result.nit} iterations, {result.nfev} evaluations "
+        f"({result.message if message is None else message}); whole search: {runs} run{'' if runs == 1 else 's'}"
+        + ("" if seconds is None else f", {seconds:.3f} s")
+    )
 
 
 def print_configurations(job, results, checks, best):
@@ -377,11 +389,10 @@ def print_optimize_summary(job, result, before, after, verified, max_failing=10,
     click.secho(f"verdict: {verdict_text(result, after, configurations)}", fg="green" if verified else "red")
     if result.feasible != verified:
         click.echo(f"note: the optimiser reported feasible = {result.feasible}; the exact check decides")
-    click.echo(
-        f"solver: {result.solver}, {result.nit} iterations, {result.nfev} evaluations"
-        + (f", {result.seconds:.3f} s" if timing else "")
-        + f" ({result.message})"
-    )
+    from ...documents import search_seconds, verdict_of
+
+    seconds = search_seconds(result, configurations) if timing else None
+    click.echo(solver_line(result, verdict_of(result, after, configurations)[1], seconds))
     scale = m_to_mm(job.optimize.angle_scale)
     click.echo(f"distance to C0: {m_to_mm(result.distance):.1f} mm (angles counted at {scale:g} mm/rad)")
     i = after.worst_margin_pose()
