@@ -91,11 +91,12 @@ class Result:
 
     ``verdict`` one of :data:`VERDICTS`: ``"feasible"`` only after the exact check,
     ``"proved_infeasible"`` only with a ``proof`` (text), else ``"not_found"``;
-    ``starts`` how many starts the local method ran from (C0 and the global stage's);
+    ``starts`` how many local runs were made (C0, the global stage's starts, the ball round's runs
+    and the wide re-solves: ``search["runs"]`` says which is which, documents.runs_text counts them);
     ``failing`` poses failing the exact check at ``x``; ``search`` the global stage's
     record (budget, one entry per start, which start won) or None for a single start.
-    With several starts ``nit``/``nfev``/``phases``/``history`` are the chosen start's and
-    ``seconds`` the whole call's.
+    With several runs ``nit``/``nfev``/``phases``/``history``/``message`` are the chosen run's and
+    ``seconds`` the whole call's (the summary's solver line says so: "chosen run", "whole search").
     """
 
     x: np.ndarray
