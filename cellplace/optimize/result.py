@@ -9,6 +9,7 @@ import numpy as np
 __all__ = [
     "Result",
     "STATUS",
+    "CELL_STATUS",
     "SUCCESS",
     "CONVERGED",
     "START_FEASIBLE",
@@ -55,6 +56,12 @@ STATUS = {
     TIME_KEPT_PHASE1: "the time budget (optimize.max_seconds) ran out in the objective's phase: kept the "
     "feasibility phase's feasible frame",
 }
+#: status code -> a cell's message: its start is the stations' start frames, not a C0
+CELL_STATUS = {
+    **STATUS,
+    START_FEASIBLE: "feasible at the start frames (within the bounds): kept them",
+    ON_LINE_TO_C0: "the objective's phase ended infeasible: kept the feasible layout nearest the start frames on its way",
+}
 #: what a result says about the job: a verified feasible frame; a proof that none exists;
 #: or none found from ``Result.starts`` starts (which proves nothing)
 VERDICTS = ("feasible", "proved_infeasible", "not_found")
@@ -84,11 +91,12 @@ class Result:
 
     ``verdict`` one of :data:`VERDICTS`: ``"feasible"`` only after the exact check,
     ``"proved_infeasible"`` only with a ``proof`` (text), else ``"not_found"``;
-    ``starts`` how many starts the local method ran from (C0 and the global stage's);
+    ``starts`` how many local runs were made (C0, the global stage's starts, the ball round's runs
+    and the wide re-solves: ``search["runs"]`` says which is which, documents.runs_text counts them);
     ``failing`` poses failing the exact check at ``x``; ``search`` the global stage's
     record (budget, one entry per start, which start won) or None for a single start.
-    With several starts ``nit``/``nfev``/``phases``/``history`` are the chosen start's and
-    ``seconds`` the whole call's.
+    With several runs ``nit``/``nfev``/``phases``/``history``/``message`` are the chosen run's and
+    ``seconds`` the whole call's (the summary's solver line says so: "chosen run", "whole search").
     """
 
     x: np.ndarray
