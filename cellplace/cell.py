@@ -52,14 +52,13 @@ from .job import (
     _read_robot,
     frame_dict,
     frame_yaml,
-    input_hints,
-    issue_hints,
+    load_with_hints,
     read_frame,
     read_optimize,
     unknown_variable,
 )
 from .kinematics import CONFIG_NAMES
-from .plausible import MAX_POSES_ENV, Units, check_job_numbers, max_poses, unit_hints, with_hints
+from .plausible import MAX_POSES_ENV, Units, check_job_numbers, max_poses
 from .robot import is_path_spec
 from .schema import Field, LineDict, load_yaml, parse_yaml
 from .units import MM2, m_to_mm, rad_to_deg, read_units
@@ -237,15 +236,7 @@ def _read_bounds(f, variables, length, angle):
 def cell_from_data(data, file="<job>", job_dir=None):
     """Build a :class:`Cell` from parsed YAML; every error names file, key path and line. Numbers
     that look like metres or radians are hints, as a job's (:func:`cellplace.job.job_from_data`)."""
-    file = Path(file)
-    job_dir = Path(job_dir) if job_dir is not None else file.parent
-    try:
-        cell = _cell_from_data(data, file, job_dir)
-    except InputError as err:
-        raise with_hints(err, input_hints(data, file, job_dir)) from None
-    top = Field(data, str(file))
-    issue_hints(unit_hints(top, Units(*read_units(top)), cell.robot.geometry.max_wcp_radius))
-    return cell
+    return load_with_hints(_cell_from_data, data, file, job_dir)
 
 
 def _cell_from_data(data, file, job_dir):

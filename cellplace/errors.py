@@ -22,12 +22,7 @@ class InputError(CellplaceError):
     """
 
     def __init__(self, file, key, message, line=None):
-        self.file = str(file) if file is not None else "<input>"
-        self.key = key or "(top level)"
-        self.message = message
-        self.line = line
-        where = self.file if line is None else f"{self.file}:{line}"
-        super().__init__(f"{where}: {self.key}: {message}")
+        super().__init__(_located(self, file, key, message, line))
 
 
 class UnsupportedRobotError(InputError):
@@ -41,9 +36,15 @@ class InputHint(UserWarning):
     """
 
     def __init__(self, file, key, message, line=None):
-        self.file = str(file) if file is not None else "<input>"
-        self.key = key or "(top level)"
-        self.message = message
-        self.line = line
-        where = self.file if line is None else f"{self.file}:{line}"
-        super().__init__(f"{where}: {self.key}: {message}")
+        super().__init__(_located(self, file, key, message, line))
+
+
+def _located(err, file, key, message, line):
+    """Set ``err``'s ``file``, ``key``, ``message`` and ``line``; return its text
+    ``<file>[:<line>]: <key path>: <message>`` (an input error's and a hint's)."""
+    err.file = str(file) if file is not None else "<input>"
+    err.key = key or "(top level)"
+    err.message = message
+    err.line = line
+    where = err.file if line is None else f"{err.file}:{line}"
+    return f"{where}: {err.key}: {message}"

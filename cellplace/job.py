@@ -683,15 +683,21 @@ def job_from_data(data, file="<job>", job_dir=None):
     Numbers that look like metres or radians (:func:`cellplace.plausible.unit_hints`) are issued
     as :class:`~cellplace.errors.InputHint` warnings (the command line prints ``hint:`` lines),
     or join the error the file then fails with."""
+    return load_with_hints(_job_from_data, data, file, job_dir)
+
+
+def load_with_hints(build, data, file="<job>", job_dir=None):
+    """``build(data, file, job_dir)`` (a job's or a cell's loader, the result with a ``robot``)
+    with the unit hints: issued as warnings when it loads, joined to the error when it fails."""
     file = Path(file)
     job_dir = Path(job_dir) if job_dir is not None else file.parent
     try:
-        job = _job_from_data(data, file, job_dir)
+        out = build(data, file, job_dir)
     except InputError as err:
         raise with_hints(err, input_hints(data, file, job_dir)) from None
     top = Field(data, str(file))
-    issue_hints(unit_hints(top, Units(*read_units(top)), job.robot.geometry.max_wcp_radius))
-    return job
+    issue_hints(unit_hints(top, Units(*read_units(top)), out.robot.geometry.max_wcp_radius))
+    return out
 
 
 def input_hints(data, file, job_dir):

@@ -29,6 +29,16 @@ def run(*args):
     return CliRunner().invoke(cli, [str(a) for a in args])
 
 
+#: a 2 x 3 rack well inside a KR 6's reach, C0 feasible (the frame checks as it stands)
+SMALL_RACK = """\
+robot: kuka-kr6-r700-sixx
+tool: {xyz: [0, 0, 150]}
+box: {layout: grid, counts: [2, 3], spacing: [20, 20]}
+tcp2slot: {abc: [0, 180, 0]}
+frame: {xyz: [400, -100, 0]}
+"""
+
+
 def write(tmp_path, text, name="job.yaml"):
     path = tmp_path / name
     path.write_text(textwrap.dedent(text), encoding="utf-8")
@@ -141,16 +151,7 @@ def test_a_tolerance_at_the_ceiling_says_it_may_hold_more():
 
 def test_a_measured_tolerance_keeps_its_plain_line(tmp_path):
     """Not at the ceiling, not failing at zero error: the line is as before."""
-    job = write(
-        tmp_path,
-        """\
-        robot: kuka-kr6-r700-sixx
-        tool: {xyz: [0, 0, 150]}
-        box: {layout: grid, counts: [2, 3], spacing: [20, 20]}
-        tcp2slot: {abc: [0, 180, 0]}
-        frame: {xyz: [400, -100, 0]}
-        """,
-    )
+    job = write(tmp_path, SMALL_RACK)
     r = run("check", job)
     line = next(ln for ln in r.stdout.splitlines() if ln.startswith("tolerance held"))
     assert line.startswith("tolerance held: +-") and "first failure beyond it: (" in line
@@ -235,17 +236,7 @@ def test_report_of_a_feasible_c0_says_the_search_was_skipped_not_scored(tmp_path
     """C0 feasible with ``nearest``: nothing can be nearer, so the global stage is skipped.
     report.md said "2048 candidate frames scored ... Global stage skipped" and "feasible
     (1 starts)"."""
-    job = write(
-        tmp_path,
-        """\
-        robot: kuka-kr6-r700-sixx
-        tool: {xyz: [0, 0, 150]}
-        box: {layout: grid, counts: [2, 3], spacing: [20, 20]}
-        tcp2slot: {abc: [0, 180, 0]}
-        frame: {xyz: [400, -100, 0]}
-        optimize: {variables: [x, y]}
-        """,
-    )
+    job = write(tmp_path, SMALL_RACK + "optimize: {variables: [x, y]}\n")
     out = tmp_path / "out"
     r = run("optimize", job, "--out", out, "--no-plots", "--no-timing")
     assert r.exit_code == 0, r.output
@@ -328,16 +319,7 @@ def test_check_of_an_optimize_out_folder_names_the_result_to_check(tmp_path):
     """``cellplace export out/paper`` takes the folder; ``cellplace check out/paper`` said only
     "expected job files or folders holding *.yaml job files, found none" (its result.yaml is
     skipped in a folder, by design). The message now names the file to give."""
-    job = write(
-        tmp_path,
-        """\
-        robot: kuka-kr6-r700-sixx
-        tool: {xyz: [0, 0, 150]}
-        box: {layout: grid, counts: [2, 3], spacing: [20, 20]}
-        tcp2slot: {abc: [0, 180, 0]}
-        frame: {xyz: [400, -100, 0]}
-        """,
-    )
+    job = write(tmp_path, SMALL_RACK)
     out = tmp_path / "out" / "rack"
     assert run("optimize", job, "--out", out, "--no-plots", "--no-timing").exit_code == 0
     for command in ("check", "optimize"):

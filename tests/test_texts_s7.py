@@ -19,6 +19,7 @@ import shutil
 import pytest
 from click.testing import CliRunner
 from conftest import JOBS
+from test_cell_search import NEAR_ONLY  # a near tray only, the base free: feasible at the start frames
 
 from cellplace import documents as docs
 from cellplace import study as st
@@ -200,24 +201,6 @@ def test_a_cell_status_message_says_the_start_frames():
         if "C0" not in text:
             assert docs.cell_message(text) == text
     assert docs.cell_message("a solver's own words") == "a solver's own words"
-
-
-#: a near tray only, the base free: feasible at the start frames (tests/test_cell_search.py)
-NEAR_ONLY = """\
-name: near-only
-robot: kuka-kr6-r700-sixx
-tool: {xyz: [0, 0, 120]}
-base:
-  frame: {xyz: [0, 0, 0]}
-  variables: [x, y]
-  bounds: {x: [-100, 100], y: [-100, 100]}
-stations:
-  - name: near
-    box: {layout: grid, counts: [2, 2], spacing: [50, 50]}
-    tcp2slot: {abc: [0, 180, 0]}
-    configuration: front-up-noflip
-    frame: {xyz: [400, 0, 0]}
-"""
 
 
 def test_a_cell_feasible_at_its_start_frames_does_not_say_c0(tmp_path):
