@@ -15,6 +15,7 @@ timing.
 
 import numpy as np
 import pytest
+from conftest import patched
 from test_optimize_continuity import central_rows
 from test_wrist_q6 import Q6_WALL
 
@@ -49,12 +50,7 @@ RUNS = {"q4": (False, False, False), "open": (False, True, False), "default": (F
 
 
 def with_flags(q6, open_, lazy, fn):
-    saved = oc.WRIST_Q6, oc.OPEN_WRIST, oc.LAZY_WRIST
-    try:
-        oc.WRIST_Q6, oc.OPEN_WRIST, oc.LAZY_WRIST = q6, open_, lazy
-        return fn()
-    finally:
-        oc.WRIST_Q6, oc.OPEN_WRIST, oc.LAZY_WRIST = saved
+    return patched(oc, {"WRIST_Q6": q6, "OPEN_WRIST": open_, "LAZY_WRIST": lazy}, fn)
 
 
 @pytest.fixture(scope="module")
