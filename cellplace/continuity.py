@@ -94,8 +94,8 @@ TRAVEL_SLACK = 1e-12
 
 
 def _wrapped(x):
-    """``x`` taken into (-pi, pi]."""
-    return -(np.remainder(-np.asarray(x, dtype=float) + np.pi, 2 * np.pi) - np.pi)
+    """``x`` taken into (-pi, pi] (a new array: :func:`_wrap_own` on a copy, the same bits)."""
+    return _wrap_own(np.array(x, dtype=float))
 
 
 def _wrap_own(x):
